@@ -1,0 +1,81 @@
+"""Transform: geodesic distances from the samples, among them (``[n, n]``) or to every vertex."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from torch_geometric.data import Data
+from torch_geometric.transforms import BaseTransform
+
+from unispec_torch.errors import ConfigError, MeshError
+from unispec_torch.transforms._convert import as_cache, data_to_mesh
+
+__all__ = ["SampleGeodesics"]
+
+
+class SampleGeodesics(BaseTransform):
+    """Geodesics from ``data.sample_index`` with :class:`unispec_torch.mesh.GeodesicSolver`.
+
+    Stores on the ``Data`` (float32, infinite across connected components):
+        - ``sample_dist``: ``[n, n]`` among the samples, symmetrised ``(D + D^T) / 2``
+          (the heat method is not exactly symmetric), zero diagonal. With ``to="samples"``
+          or ``"both"``.
+        - ``sample_vertex_dist``: ``[n, N]`` from each sample to every vertex. With
+          ``to="vertices"`` or ``"both"``. This is what training-time metrics gather from:
+          never an ``N x N`` matrix.
+
+    Args:
+        to: ``"samples"``, ``"vertices"`` or ``"both"``.
+        method: solver method (``"heat"``, ``"dijkstra"``, ``"exact"``).
+        cache: an :class:`~unispec_torch.mesh.OperatorCache`, a folder, or ``None``.
+
+    Example:
+        >>> from unispec_torch.mesh.synthetic import articulated_shape
+        >>> from unispec_torch.transforms import SamplePoints, mesh_to_data
+        >>> data = SamplePoints(10)(mesh_to_data(articulated_shape(resolution=0)))
+        >>> data = SampleGeodesics(to="both")(data)
+        >>> data.sample_dist.shape, data.sample_vertex_dist.shape
+        (torch.Size([10, 10]), torch.Size([10, 266]))
+    """
+
+    def __init__(self, to: str = "samples", *, method: str = "heat", cache=None) -> None:
+        if to not in ("samples", "vertices", "both"):
+            raise ConfigError(f"to must be 'samples', 'vertices' or 'both', got {to!r}")
+        self.to = to
+        self.method = method
+        self.cache = cache
+
+    def distances(self, mesh, index: np.ndarray) -> np.ndarray:
+        """float64 ``[n, N]`` from the given vertices, cached by mesh, method and indices."""
+        from unispec_torch.mesh import GeodesicSolver
+
+        def compute():
+            return GeodesicSolver(mesh, method=self.method).distances(index)
+
+        cache = as_cache(self.cache)
+        if cache is None:
+            return compute()
+        params = {"method": self.method, "sources": [int(i) for i in index]}
+        return cache.get_or_compute(mesh, "sample_geodesics", params, compute)
+
+    def forward(self, data: Data) -> Data:
+        index = getattr(data, "sample_index", None)
+        if index is None:
+            raise MeshError("SampleGeodesics needs data.sample_index: apply SamplePoints first")
+        mesh = data_to_mesh(data, "SampleGeodesics")
+        index = index.long().cpu().numpy()
+        dist = np.asarray(self.distances(mesh, index), dtype=np.float64)
+        if dist.shape != (len(index), mesh.num_vertices):
+            expected = (len(index), mesh.num_vertices)
+            raise MeshError(f"solver returned distances of shape {dist.shape}, expected {expected}")
+        if self.to in ("samples", "both"):
+            among = dist[:, index]
+            among = 0.5 * (among + among.T)
+            np.fill_diagonal(among, 0.0)
+            data.sample_dist = torch.from_numpy(among.astype(np.float32))
+        if self.to in ("vertices", "both"):
+            data.sample_vertex_dist = torch.from_numpy(dist.astype(np.float32))
+        return data
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(to={self.to!r}, method={self.method!r})"
