@@ -1,0 +1,163 @@
+"""Shared checks of tensor arguments, raising :class:`~unispec_torch.errors.TensorError`.
+
+Every public op of :mod:`unispec_torch.functional` validates its inputs up front with these
+helpers so that a bad shape, dtype, mask or a NaN is reported with the argument's name and
+the offending counts instead of surfacing later as a NaN, a hang or a silently wrong result.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from torch import Tensor
+
+from unispec_torch.errors import TensorError
+
+FLOAT_DTYPES = (torch.float32, torch.float64)
+
+
+def _shape(x: Tensor) -> str:
+    return "[" + ", ".join(str(s) for s in x.shape) + "]"
+
+
+def check_float(
+    x: object,
+    name: str,
+    *,
+    ndim: int | None = None,
+    finite: bool = True,
+    allow_inf: bool = False,
+    mask: Tensor | None = None,
+) -> Tensor:
+    """Check that ``x`` is a float32/float64 tensor of ``ndim`` dims with finite values.
+
+    ``mask`` (broadcastable to ``x``; True = valid) restricts the finiteness check to the
+    valid entries, so padding may hold anything. ``allow_inf`` accepts ``+inf`` (never NaN or
+    ``-inf``), e.g. geodesic distances across disconnected components.
+    """
+    if not isinstance(x, Tensor):
+        raise TensorError(f"{name} must be a torch.Tensor, got {type(x).__name__}")
+    if x.dtype not in FLOAT_DTYPES:
+        raise TensorError(f"{name} must be float32 or float64, got {x.dtype}")
+    if ndim is not None and x.dim() != ndim:
+        raise TensorError(f"{name} must have {ndim} dims, got shape {_shape(x)}")
+    if finite and x.numel() > 0:
+        values = x if mask is None else x.masked_fill(~mask, 0.0)
+        bad = torch.isnan(values) | (torch.isinf(values) & ((values < 0) | (not allow_inf)))
+        count = int(bad.sum())
+        if count:
+            kind = "NaN or -inf" if allow_inf else "NaN or inf"
+            raise TensorError(f"{name} holds {count} {kind} value(s) in valid entries")
+    return x
+
+
+def check_shape(x: Tensor, name: str, shape: Sequence[int | None]) -> None:
+    """Check ``x.shape`` against ``shape`` (``None`` = any size)."""
+    ok = x.dim() == len(shape) and all(s is None or s == t for s, t in zip(shape, x.shape))
+    if not ok:
+        want = "[" + ", ".join("*" if s is None else str(s) for s in shape) + "]"
+        raise TensorError(f"{name} must have shape {want}, got {_shape(x)}")
+
+
+def check_same_device(*named: tuple[str, Tensor | None]) -> None:
+    """Check that every given tensor lives on the same device (and float ones share dtype)."""
+    tensors = [(n, t) for n, t in named if t is not None]
+    if not tensors:
+        return
+    device = tensors[0][1].device
+    floats = [(n, t) for n, t in tensors if t.is_floating_point()]
+    for n, t in tensors:
+        if t.device != device:
+            raise TensorError(f"{n} is on {t.device} but {tensors[0][0]} is on {device}")
+    if floats:
+        dtype = floats[0][1].dtype
+        for n, t in floats:
+            if t.dtype != dtype:
+                raise TensorError(f"{n} is {t.dtype} but {floats[0][0]} is {dtype}")
+
+
+def check_mask(
+    mask: Tensor | None,
+    name: str,
+    batch: int,
+    size: int,
+    device: torch.device,
+    *,
+    min_valid: int = 1,
+) -> Tensor:
+    """Return a bool mask ``[batch, size]`` (all True when ``mask`` is None).
+
+    Raises when the mask is not bool, has the wrong shape or device, or when a row holds
+    fewer than ``min_valid`` valid entries (an empty shape has no meaningful result).
+    """
+    if mask is None:
+        mask = torch.ones(batch, size, dtype=torch.bool, device=device)
+    if not isinstance(mask, Tensor):
+        raise TensorError(f"{name} must be a bool torch.Tensor, got {type(mask).__name__}")
+    if mask.dtype != torch.bool:
+        raise TensorError(f"{name} must be a bool tensor, got {mask.dtype}")
+    check_shape(mask, name, (batch, size))
+    if mask.device != device:
+        raise TensorError(f"{name} is on {mask.device} but the data is on {device}")
+    if batch and min_valid > 0:
+        counts = mask.sum(-1)
+        short = (counts < min_valid).nonzero().flatten().tolist()
+        if short:
+            raise TensorError(
+                f"{name} has fewer than {min_valid} valid entries in batch item(s) {short[:5]}"
+                f"{' ...' if len(short) > 5 else ''} (counts {counts[short[:5]].tolist()})"
+            )
+    return mask
+
+
+def check_positive(x: Tensor, name: str) -> None:
+    """Check that every entry of ``x`` is > 0 (and finite)."""
+    bad = ~(x > 0) | torch.isinf(x)
+    count = int(bad.sum())
+    if count:
+        raise TensorError(f"{name} must be finite and > 0; {count} entrie(s) are not")
+
+
+def as_batch_scalar(
+    value: float | Tensor, name: str, batch: int, like: Tensor, *, positive: bool = True
+) -> Tensor:
+    """Turn a float or a ``[B]`` / 0-dim tensor into a ``[B]`` tensor of ``like``'s dtype."""
+    if isinstance(value, Tensor):
+        if value.dim() == 0:
+            value = value.expand(batch)
+        check_shape(value, name, (batch,))
+        value = value.to(dtype=like.dtype, device=like.device)
+    else:
+        try:
+            value = torch.full((batch,), float(value), dtype=like.dtype, device=like.device)
+        except (TypeError, ValueError) as exc:
+            raise TensorError(f"{name} must be a number or a [B] tensor, got {value!r}") from exc
+    if positive:
+        check_positive(value, name)
+    elif bool(torch.isnan(value).any()):
+        raise TensorError(f"{name} holds NaN")
+    return value
+
+
+def pair_mask(mask_x: Tensor, mask_y: Tensor) -> Tensor:
+    """Outer product of two bool masks: ``[B, n] x [B, m] -> [B, n, m]``."""
+    return mask_x.unsqueeze(-1) & mask_y.unsqueeze(-2)
+
+
+def masked_count(mask: Tensor, dtype: torch.dtype) -> Tensor:
+    """Number of True entries per batch item as a float tensor ``[B]``."""
+    return mask.sum(-1).to(dtype)
+
+
+def masked_lower_median(values: Tensor, mask: Tensor) -> Tensor:
+    """Lower median of ``values[b][mask[b]]`` per batch item (values ``[B, K]``) -> ``[B]``.
+
+    Differentiable (a gather). The lower median, i.e. ``sorted[(count - 1) // 2]``, is what
+    ``torch.median`` returns too.
+    """
+    big = torch.finfo(values.dtype).max
+    filled = values.masked_fill(~mask, big)
+    sorted_values, _ = torch.sort(filled, dim=-1)
+    index = ((mask.sum(-1) - 1).clamp_min(0) // 2).unsqueeze(-1)
+    return sorted_values.gather(-1, index).squeeze(-1)

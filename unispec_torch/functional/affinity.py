@@ -1,0 +1,336 @@
+"""Affinities (paper sections 6.1-6.2): Gaussian signature affinity ``R~``, its
+Scott-Longuet-Higgins orthogonalisation ``R = max(U V^T, 0)``, the within-shape spatial
+affinities ``P``, ``Q`` and the coupling balance ``beta``.
+
+Batched with bool masks (True = valid); padded rows and columns of every output are 0 and
+padding never changes a valid entry.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import torch
+from torch import Tensor
+
+from unispec_torch.errors import TensorError
+from unispec_torch.functional._validation import (
+    as_batch_scalar,
+    check_float,
+    check_mask,
+    check_same_device,
+    check_shape,
+    masked_lower_median,
+    pair_mask,
+)
+
+
+def pairwise_sq_distances(x: Tensor, y: Tensor, mask_x: Tensor, mask_y: Tensor) -> Tensor:
+    """Squared Euclidean distances ``[B, n, m]`` between rows of ``x [B,n,C]`` and ``y [B,m,C]``.
+
+    Both sets are centred on the joint mean of their valid rows first, which keeps the
+    ``|x|^2 + |y|^2 - 2 x.y`` expansion accurate in float32; the result is clamped at 0 and
+    is 0 on padded entries.
+    """
+    mx = mask_x.unsqueeze(-1).to(x.dtype)
+    my = mask_y.unsqueeze(-1).to(y.dtype)
+    count = mx.sum(1, keepdim=True) + my.sum(1, keepdim=True)
+    centre = ((x * mx).sum(1, keepdim=True) + (y * my).sum(1, keepdim=True)) / count
+    x = (x - centre) * mx
+    y = (y - centre) * my
+    d2 = (x * x).sum(-1).unsqueeze(-1) + (y * y).sum(-1).unsqueeze(-2) - 2.0 * x @ y.mT
+    return d2.clamp_min(0.0) * pair_mask(mask_x, mask_y)
+
+
+def _check_pair(x: Tensor, y: Tensor, mask_x, mask_y, names=("x", "y")) -> tuple[Tensor, Tensor]:
+    check_float(x, names[0], ndim=3, finite=False)
+    check_float(y, names[1], ndim=3, finite=False)
+    check_same_device((names[0], x), (names[1], y))
+    B, n, C = x.shape
+    check_shape(y, names[1], (B, None, C))
+    mask_x = check_mask(mask_x, f"mask_{names[0]}", B, n, x.device)
+    mask_y = check_mask(mask_y, f"mask_{names[1]}", B, y.shape[1], y.device)
+    check_float(x, names[0], mask=mask_x.unsqueeze(-1))
+    check_float(y, names[1], mask=mask_y.unsqueeze(-1))
+    return mask_x, mask_y
+
+
+def median_nn_bandwidth(
+    x: Tensor,
+    y: Tensor,
+    *,
+    mask_x: Tensor | None = None,
+    mask_y: Tensor | None = None,
+    rel_floor: float = 1e-2,
+) -> Tensor:
+    """Median nearest-neighbour distance across the two shapes' signatures: ``[B]``.
+
+    For every valid ``x_i`` its nearest valid ``y_j`` and for every valid ``y_j`` its nearest
+    valid ``x_i`` (``n + m`` values); the lower median of those. The result is floored at
+    ``rel_floor`` times the joint spread of the signatures so that identical signature sets
+    (a shape matched to a copy of itself, where every distance is 0) get a small positive
+    bandwidth instead of 0. Differentiable.
+
+    Args:
+        x: ``[B, n, C]``; y: ``[B, m, C]``; mask_x: bool ``[B, n]``; mask_y: bool ``[B, m]``.
+
+    Returns:
+        ``[B]`` bandwidths > 0 (unless every signature is identical: then 1).
+
+    Example:
+        >>> median_nn_bandwidth(torch.tensor([[[0.0], [1.0]]]), torch.tensor([[[0.1], [1.3]]]))
+        tensor([0.1000])
+    """
+    mask_x, mask_y = _check_pair(x, y, mask_x, mask_y)
+    d2 = pairwise_sq_distances(x, y, mask_x, mask_y)
+    big = torch.finfo(d2.dtype).max
+    valid = pair_mask(mask_x, mask_y)
+    d2 = d2.masked_fill(~valid, big)
+    nn = torch.cat([d2.amin(-1), d2.amin(-2)], -1)
+    nn_mask = torch.cat([mask_x, mask_y], -1)
+    # sqrt after the median: same order, and no infinite sqrt gradient at exact ties
+    median = masked_lower_median(nn, nn_mask).clamp_min(0.0).sqrt()
+    mx = mask_x.unsqueeze(-1).to(x.dtype)
+    my = mask_y.unsqueeze(-1).to(y.dtype)
+    count = mx.sum(1) + my.sum(1)
+    mean = ((x * mx).sum(1) + (y * my).sum(1)) / count
+    spread2 = (
+        ((x - mean.unsqueeze(1)) ** 2 * mx).sum((1, 2))
+        + ((y - mean.unsqueeze(1)) ** 2 * my).sum((1, 2))
+    ) / count.squeeze(-1)
+    floor = rel_floor * spread2.detach().sqrt()
+    sigma = torch.maximum(median, floor)
+    return torch.where(sigma > 0, sigma, torch.ones_like(sigma))
+
+
+def gaussian_affinity(
+    x: Tensor,
+    y: Tensor,
+    sigma: Tensor | float | None = None,
+    *,
+    mask_x: Tensor | None = None,
+    mask_y: Tensor | None = None,
+    warn_empty: bool = True,
+) -> Tensor:
+    """Gaussian affinity ``R~_ij = exp(-||x_i - y_j||^2 / (2 sigma^2))`` (paper section 6.2).
+
+    Computed directly as ``exp`` of a non-positive exponent: it never overflows and never
+    makes NaN. For ``sigma`` much smaller than the signature spacing (the paper's
+    ``sigma = 0.005``) entries underflow to exactly 0, possibly whole rows; that is the
+    literal paper behaviour and is kept (reproducible as the ``paper`` preset). Such rows
+    are reported with a :class:`RuntimeWarning` (``warn_empty``) and later give zero rows of
+    ``R`` (isolated nodes, handled by :func:`unified_spectral_embedding`).
+
+    Args:
+        x: ``[B, n, C]``; y: ``[B, m, C]``.
+        sigma: float, ``[B]`` tensor, or None = :func:`median_nn_bandwidth`.
+        mask_x: bool ``[B, n]``; mask_y: bool ``[B, m]``.
+
+    Returns:
+        ``[B, n, m]`` in ``[0, 1]``, 0 on padded rows/columns.
+
+    Example:
+        >>> gaussian_affinity(torch.zeros(1, 2, 3), torch.zeros(1, 4, 3), 1.0).shape
+        torch.Size([1, 2, 4])
+    """
+    mask_x, mask_y = _check_pair(x, y, mask_x, mask_y)
+    B = x.shape[0]
+    if sigma is None:
+        sigma = median_nn_bandwidth(x, y, mask_x=mask_x, mask_y=mask_y)
+    sigma = as_batch_scalar(sigma, "sigma", B, x)
+    d2 = pairwise_sq_distances(x, y, mask_x, mask_y)
+    affinity = torch.exp(-d2 / (2.0 * sigma.view(B, 1, 1) ** 2)) * pair_mask(mask_x, mask_y)
+    if warn_empty:
+        _warn_empty_rows(affinity, mask_x, mask_y, "gaussian_affinity")
+    return affinity
+
+
+def _warn_empty_rows(affinity: Tensor, mask_x: Tensor, mask_y: Tensor, where: str) -> None:
+    empty_rows = int(((affinity.amax(-1) <= 0) & mask_x).sum())
+    empty_cols = int(((affinity.amax(-2) <= 0) & mask_y).sum())
+    if empty_rows or empty_cols:
+        warnings.warn(
+            f"{where}: {empty_rows} row(s) and {empty_cols} column(s) are entirely zero "
+            "(the bandwidth is far below the signature spacing); they become isolated nodes",
+            RuntimeWarning,
+            stacklevel=3,
+        )
+
+
+def spatial_affinity(
+    distances: Tensor,
+    w: float | Tensor = 0.05,
+    *,
+    mask: Tensor | None = None,
+) -> Tensor:
+    """Within-shape affinity ``p_ij = exp(-d_ij^2 / (2 sigma^2))``, ``sigma = w d_max``.
+
+    ``d_max`` is the largest finite distance among the valid samples of each shape. The
+    diagonal is set to 0: self-loops cancel in ``L = D - A`` but would inflate ``D``.
+    ``+inf`` distances (different connected components) give 0. The paper uses
+    ``w = 0.005``, which makes ``P`` numerically the identity (background notes section 11);
+    ``w`` about the sample spacing over ``d_max`` (0.03 - 0.1 for 200 samples) is useful.
+
+    Args:
+        distances: ``[B, n, n]`` symmetric geodesic distances among samples (>= 0).
+        w: float or ``[B]`` tensor, the relative width.
+        mask: bool ``[B, n]``.
+
+    Returns:
+        ``[B, n, n]``, zero diagonal, 0 on padded rows/columns.
+
+    Example:
+        >>> d = torch.tensor([[[0.0, 1.0], [1.0, 0.0]]])
+        >>> spatial_affinity(d, 1.0)
+        tensor([[[0.0000, 0.6065],
+                 [0.6065, 0.0000]]])
+    """
+    check_float(distances, "distances", ndim=3, finite=False)
+    B, n, _ = distances.shape
+    check_shape(distances, "distances", (B, n, n))
+    mask = check_mask(mask, "mask", B, n, distances.device)
+    valid = pair_mask(mask, mask)
+    check_float(distances, "distances", mask=valid, allow_inf=True)
+    if bool((distances.masked_fill(~valid, 0.0) < 0).any()):
+        raise TensorError("distances must be >= 0")
+    w = as_batch_scalar(w, "w", B, distances)
+    finite = valid & torch.isfinite(distances)
+    d_max = distances.masked_fill(~finite, 0.0).amax((1, 2))
+    if bool((d_max <= 0).any()):
+        raise TensorError("distances: a shape has d_max = 0 (all valid samples coincide)")
+    sigma = (w * d_max).view(B, 1, 1)
+    d = distances.masked_fill(~valid, 0.0)
+    eye = torch.eye(n, dtype=torch.bool, device=distances.device)
+    keep = valid & ~eye
+    return torch.exp(-(d * d) / (2.0 * sigma * sigma)).masked_fill(~keep, 0.0)
+
+
+class _PolarFactor(torch.autograd.Function):
+    """``U_r V_r^T`` of ``X = U S V^T`` over the singular values above ``rtol * s_max``.
+
+    Backward (exact for the kept part, finite for repeated singular values): with
+    ``K = U^T G V``, ``Gamma_ij = (K_ij - K_ji) / (s_i + s_j)``,
+
+        dX = U Gamma V^T + (I - U U^T) G V S^-1 V^T + U S^-1 U^T G (I - V V^T),
+
+    the last two terms being the rectangular / rank-deficient parts. Directions that would
+    lift a thresholded singular value above the threshold are a discontinuity of the
+    thresholded factor and get no gradient.
+    """
+
+    @staticmethod
+    def forward(ctx, x: Tensor, rtol: float):
+        u, s, vh = torch.linalg.svd(x, full_matrices=False)
+        keep = s > rtol * s[..., :1]
+        u = u * keep.unsqueeze(-2)
+        v = vh.mT * keep.unsqueeze(-2)
+        ctx.save_for_backward(u, s, v, keep)
+        return u @ v.mT
+
+    @staticmethod
+    def backward(ctx, grad: Tensor):
+        u, s, v, keep = ctx.saved_tensors
+        k = u.mT @ grad @ v
+        both = keep.unsqueeze(-1) & keep.unsqueeze(-2)
+        denom = torch.where(both, s.unsqueeze(-1) + s.unsqueeze(-2), torch.ones_like(k))
+        gamma = torch.where(both, (k - k.mT) / denom, torch.zeros_like(k))
+        s_inv = torch.where(keep, 1.0 / torch.where(keep, s, torch.ones_like(s)), 0.0)
+        gv = grad @ v
+        ug = u.mT @ grad
+        left = (gv - u @ (u.mT @ gv)) * s_inv.unsqueeze(-2)  # (I - UU^T) G V S^-1
+        right = s_inv.unsqueeze(-1) * (ug - (ug @ v) @ v.mT)  # S^-1 U^T G (I - VV^T)
+        dx = u @ gamma @ v.mT + left @ v.mT + u @ right
+        return dx, None
+
+
+def polar_factor(x: Tensor, *, rtol: float = 1e-10) -> Tensor:
+    """Orthogonal polar factor ``U V^T`` of a batch of matrices ``[B, n, m]`` (n != m allowed).
+
+    Singular values at or below ``rtol * s_max`` are treated as 0 (their directions are left
+    out), so a rank-deficient matrix gives a partial isometry. Custom backward: exact and
+    finite for repeated singular values (only ``1 / (s_i + s_j)`` appears). No validation.
+    """
+    return _PolarFactor.apply(x, rtol)
+
+
+def slh_orthogonalize(
+    affinity: Tensor,
+    *,
+    mask_x: Tensor | None = None,
+    mask_y: Tensor | None = None,
+    clip: bool = True,
+    rtol: float = 1e-10,
+) -> Tensor:
+    """Scott & Longuet-Higgins orthogonalisation: ``R = max(U V^T, 0)`` of ``R~ = U S V^T``.
+
+    ``U V^T`` is the (semi-)orthogonal matrix closest to ``R~`` (it maximises
+    ``tr(P^T R~)``). Singular values at or below ``rtol * s_max`` are dropped (otherwise
+    numerically tiny directions, e.g. from an underflowing ``R~``, enter with full weight).
+    Zero padding adds only zero singular values, so it never changes the result. The
+    gradient is exact and finite for repeated singular values (custom backward, see
+    :func:`polar_factor`).
+
+    Args:
+        affinity: ``[B, n, m]`` ``R~`` (>= 0, e.g. :func:`gaussian_affinity`).
+        mask_x: bool ``[B, n]``; mask_y: bool ``[B, m]``.
+        clip: set negative entries to 0 (the paper's ``max(R*, 0)``).
+        rtol: relative singular-value threshold.
+
+    Returns:
+        ``[B, n, m]``; 0 on padded rows/columns. An all-zero ``R~`` gives all zeros.
+
+    Example:
+        >>> slh_orthogonalize(torch.tensor([[[0.5, 2.0], [2.0, 0.5]]]))
+        tensor([[[0., 1.],
+                 [1., 0.]]])
+    """
+    check_float(affinity, "affinity", ndim=3, finite=False)
+    B, n, m = affinity.shape
+    mask_x = check_mask(mask_x, "mask_x", B, n, affinity.device)
+    mask_y = check_mask(mask_y, "mask_y", B, m, affinity.device)
+    valid = pair_mask(mask_x, mask_y)
+    check_float(affinity, "affinity", mask=valid)
+    x = affinity.masked_fill(~valid, 0.0)
+    # an all-zero matrix has no polar factor: keep those items at 0 instead of 0/0
+    nonzero = x.abs().amax((1, 2)) > 0
+    x = torch.where(nonzero.view(B, 1, 1), x, torch.eye(n, m, dtype=x.dtype, device=x.device))
+    r = polar_factor(x, rtol=rtol)
+    r = r * (valid & nonzero.view(B, 1, 1))
+    return r.clamp_min(0.0) if clip else r
+
+
+def balance(
+    P: Tensor,
+    Q: Tensor,
+    R: Tensor,
+    *,
+    mask_s: Tensor | None = None,
+    mask_t: Tensor | None = None,
+) -> Tensor:
+    """Coupling scale ``beta = mean deg(P, Q) / mean deg(R)`` per pair: ``[B]``.
+
+    Mean degrees over the valid nodes of both shapes: ``(sum P + sum Q) / (n + m)`` against
+    ``2 sum R / (n + m)`` (each entry of ``R`` adds to one degree on each side). Using
+    ``beta R`` keeps the spatial degrees from swamping the cross terms, which otherwise
+    lets anti-aligned ``[v; -v]`` modes into the bottom eigenvectors (background notes
+    section 11). An all-zero ``R`` or all-zero ``P`` and ``Q`` gives ``beta = 1``.
+
+    Args:
+        P: ``[B, n, n]``; Q: ``[B, m, m]``; R: ``[B, n, m]``; masks bool ``[B, n]``, ``[B, m]``.
+
+    Returns:
+        ``[B]``, dtype of ``R``.
+
+    Example:
+        >>> balance(torch.ones(1, 2, 2), torch.ones(1, 2, 2), 0.5 * torch.eye(2)[None])
+        tensor([4.])
+    """
+    B, n, m = R.shape
+    mask_s = check_mask(mask_s, "mask_s", B, n, R.device)
+    mask_t = check_mask(mask_t, "mask_t", B, m, R.device)
+    spatial = (P * pair_mask(mask_s, mask_s)).sum((1, 2)) + (Q * pair_mask(mask_t, mask_t)).sum(
+        (1, 2)
+    )
+    cross = 2.0 * (R * pair_mask(mask_s, mask_t)).sum((1, 2))
+    ok = (cross > 0) & (spatial > 0)
+    return torch.where(ok, spatial / torch.where(ok, cross, torch.ones_like(cross)), 1.0)

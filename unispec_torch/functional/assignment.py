@@ -1,0 +1,314 @@
+"""Correspondence heads (paper section 5): embedding cost, soft (Sinkhorn) and hard (exact
+linear assignment) correspondences between the two shapes' samples.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+from scipy.optimize import linear_sum_assignment
+from torch import Tensor
+
+from unispec_torch.errors import SolverError, TensorError
+from unispec_torch.functional._validation import (
+    check_float,
+    check_mask,
+    masked_lower_median,
+    pair_mask,
+)
+from unispec_torch.functional.affinity import _check_pair, pairwise_sq_distances
+
+
+def embedding_cost(
+    U_s: Tensor,
+    U_t: Tensor,
+    *,
+    mask_s: Tensor | None = None,
+    mask_t: Tensor | None = None,
+) -> Tensor:
+    """Cost ``C_ij = ||U_i^S - U_j^T||_2`` (L2, not squared, as in the paper).
+
+    Distances below ``sqrt(eps)`` times the embedding's scale are rounding noise of the
+    squared-distance expansion; they are returned as 0 with zero gradient (the L2 norm has
+    no gradient at 0).
+
+    Args:
+        U_s: ``[B, n, d]``; U_t: ``[B, m, d]``; mask_s: bool ``[B, n]``; mask_t: bool ``[B, m]``.
+
+    Returns:
+        ``[B, n, m]`` >= 0; 0 on padded entries.
+
+    Example:
+        >>> embedding_cost(torch.zeros(1, 2, 3), torch.ones(1, 1, 3))
+        tensor([[[1.7321],
+                 [1.7321]]])
+    """
+    mask_s, mask_t = _check_pair(U_s, U_t, mask_s, mask_t, names=("U_s", "U_t"))
+    d2 = pairwise_sq_distances(U_s, U_t, mask_s, mask_t)
+    eps = torch.finfo(d2.dtype).eps
+    valid = pair_mask(mask_s, mask_t)
+    scale = (d2.detach() * valid).amax((1, 2), keepdim=True)
+    noise = 16.0 * eps * scale + torch.finfo(d2.dtype).tiny
+    positive = d2 > noise
+    return torch.where(positive, torch.where(positive, d2, noise).sqrt(), 0.0)
+
+
+def cost_scale(cost: Tensor, mask_s: Tensor, mask_t: Tensor) -> Tensor:
+    """Lower median of the valid entries of ``cost`` per pair ``[B]`` (mean, then 1, if 0)."""
+    B = cost.shape[0]
+    valid = pair_mask(mask_s, mask_t).reshape(B, -1)
+    flat = cost.reshape(B, -1)
+    median = masked_lower_median(flat, valid)
+    mean = (flat * valid).sum(-1) / valid.sum(-1)
+    scale = torch.where(median > 0, median, mean)
+    return torch.where(scale > 0, scale, torch.ones_like(scale))
+
+
+def _log_sum_exp(x: Tensor, dim: int) -> Tensor:
+    return torch.logsumexp(x, dim=dim)
+
+
+def _sinkhorn_potentials(
+    C: Tensor,
+    log_a: Tensor,
+    log_b: Tensor,
+    valid: Tensor,
+    row_valid: Tensor,
+    col_valid: Tensor,
+    max_iter: int,
+    tol: float,
+    block: int = 10,
+) -> tuple[Tensor, Tensor, int]:
+    """Potentials ``f, g`` with ``P = exp(f_i + g_j - C_ij)`` having marginals ``a, b``.
+
+    Stabilised scaling (Schmitzer 2019) with epsilon scaling: blocks of cheap
+    matrix-vector scaling iterations whose factors are absorbed into the log potentials
+    after every block, so the kernel never under- or overflows, at a temperature that
+    starts at the cost range and halves every block down to 1 (warm starts make the
+    final, sharp problem converge in far fewer iterations). Falls back to log-domain
+    steps if a block produced a non-finite factor.
+    """
+    Cm = C.masked_fill(~valid, torch.inf)
+    a, b = log_a.exp() * row_valid, log_b.exp() * col_valid
+    span = float(C.masked_fill(~valid, 0.0).abs().amax()) if C.numel() else 1.0
+    eps = max(span, 1.0)
+    f = torch.zeros_like(log_a)
+    g = torch.zeros_like(log_b)
+    tiny = torch.finfo(C.dtype).tiny
+    # annealing: halve eps per short block, using at most half of the iteration budget
+    halvings = max(0, math.ceil(math.log2(eps)))
+    anneal_block = max(1, min(block // 2, (max_iter // 2) // max(halvings, 1)))
+    if halvings * anneal_block > max_iter // 2:
+        eps = 2.0 ** ((max_iter // 2) // anneal_block)
+    done = 0
+    while done < max_iter:
+        # potentials f, g are in cost units: P = exp((f_i + g_j - C_ij) / eps)
+        if done == 0:  # exact log-domain start at the first temperature
+            f = torch.where(row_valid, eps * (log_a - _log_sum_exp(-Cm / eps, -1)), 0.0)
+            g = torch.where(
+                col_valid, eps * (log_b - _log_sum_exp((f.unsqueeze(-1) - Cm) / eps, -2)), 0.0
+            )
+        K = torch.exp((f.unsqueeze(-1) + g.unsqueeze(-2) - Cm) / eps)
+        u = torch.ones_like(f)
+        v = torch.ones_like(g)
+        steps = min(block if eps <= 1.0 else anneal_block, max_iter - done)
+        for _ in range(steps):
+            u = torch.where(row_valid, a / (K @ v.unsqueeze(-1)).squeeze(-1).clamp_min(tiny), 1.0)
+            v = torch.where(col_valid, b / (u.unsqueeze(-2) @ K).squeeze(-2).clamp_min(tiny), 1.0)
+        done += steps
+        if bool(torch.isfinite(u).all() and torch.isfinite(v).all() and (u > 0).all()):
+            row_err = (u * (K @ v.unsqueeze(-1)).squeeze(-1) - a).abs()
+            f = f + eps * torch.log(u)
+            g = g + eps * torch.log(v)
+        else:  # rare: redo this block in the log domain
+            for _ in range(steps):
+                f = torch.where(
+                    row_valid, eps * (log_a - _log_sum_exp((g.unsqueeze(-2) - Cm) / eps, -1)), 0.0
+                )
+                g = torch.where(
+                    col_valid, eps * (log_b - _log_sum_exp((f.unsqueeze(-1) - Cm) / eps, -2)), 0.0
+                )
+            plan = torch.exp((f.unsqueeze(-1) + g.unsqueeze(-2) - Cm) / eps)
+            row_err = (plan.sum(-1) - a).abs()
+        if eps > 1.0:
+            eps = max(eps / 2.0, 1.0)
+        elif float(row_err.masked_fill(~row_valid, 0.0).amax()) <= tol:
+            break
+    return f, g, done
+
+
+class _SinkhornPlan(torch.autograd.Function):
+    """Entropic transport plan ``P = argmin <P, C> - H(P)`` with marginals ``a, b``.
+
+    Backward by implicit differentiation of the optimality conditions (exact at the fixed
+    point, memory independent of the iteration count): with ``W = G * P``,
+    ``[x; y] = H^+ [W 1; W^T 1]``, ``H = [[diag(a), P], [P^T, diag(b)]]``,
+    ``dC_ij = P_ij (x_i + y_j - G_ij)``.
+    """
+
+    @staticmethod
+    def forward(ctx, C, log_a, log_b, valid, row_valid, col_valid, max_iter, tol):
+        with torch.no_grad():
+            f, g, _ = _sinkhorn_potentials(
+                C, log_a, log_b, valid, row_valid, col_valid, max_iter, tol
+            )
+            plan = torch.exp(f.unsqueeze(-1) + g.unsqueeze(-2) - C.masked_fill(~valid, torch.inf))
+        ctx.save_for_backward(plan, row_valid, col_valid)
+        return plan
+
+    @staticmethod
+    def backward(ctx, grad):
+        plan, row_valid, col_valid = ctx.saved_tensors
+        W = grad * plan
+        a = plan.sum(-1)
+        b = plan.sum(-2)
+        a_safe = torch.where(row_valid & (a > 0), a, torch.ones_like(a))
+        cv = col_valid.to(plan.dtype)
+        # Schur complement on the columns; 1 1^T (valid columns) fixes the gauge f + c, g - c
+        S = torch.diag_embed(b) - plan.mT @ (plan / a_safe.unsqueeze(-1))
+        S = S + cv.unsqueeze(-1) * cv.unsqueeze(-2) + torch.diag_embed(1.0 - cv)
+        rhs = W.sum(-2) - plan.mT @ (W.sum(-1) / a_safe).unsqueeze(-1)[..., 0]
+        y = torch.linalg.solve(S, (rhs * cv).unsqueeze(-1)).squeeze(-1)
+        x = (W.sum(-1) - (plan @ y.unsqueeze(-1)).squeeze(-1)) / a_safe
+        x = x * row_valid
+        dC = plan * (x.unsqueeze(-1) + y.unsqueeze(-2) - grad)
+        return dC, None, None, None, None, None, None, None
+
+
+def sinkhorn(
+    cost: Tensor,
+    *,
+    mask_s: Tensor | None = None,
+    mask_t: Tensor | None = None,
+    temperature: float = 0.05,
+    max_iter: int = 200,
+    tol: float = 1e-6,
+    unmatched: float | None = None,
+) -> Tensor:
+    """Soft correspondence: masked entropic optimal transport (log-stabilised Sinkhorn).
+
+    ``S = argmin_S <S, C> - eps H(S)`` with ``eps = temperature * median(valid C)`` (so the
+    temperature means the same at every cost scale). Marginals:
+
+    - ``unmatched=None`` (the paper's rule, section 5): every sample of the smaller set has
+      mass 1 and every sample of the larger set receives at most 1; the surplus
+      ``|n - m|`` goes to a zero-cost dustbin. ``n == m`` gives a doubly stochastic matrix.
+    - ``unmatched=u``: both sides get a dustbin at cost ``u * median(valid C)``; any sample
+      may stay (partly) unmatched, rows and columns sum to at most 1.
+
+    Iterates until the row marginals are within ``max(tol, 32 eps_dtype)`` or ``max_iter``
+    iterations; the gradient (implicit differentiation of the fixed point, memory
+    independent of the iteration count) is exact at convergence, approximate otherwise.
+
+    Args:
+        cost: ``[B, n, m]`` finite costs; mask_s: bool ``[B, n]``; mask_t: bool ``[B, m]``.
+        temperature, max_iter, tol, unmatched: see above.
+
+    Returns:
+        ``[B, n, m]`` soft matrix (0 on padding), dtype of ``cost``.
+
+    Example:
+        >>> S = sinkhorn(torch.rand(2, 5, 5), temperature=0.5)
+        >>> torch.allclose(S.sum(-1), torch.ones(2, 5), atol=1e-4)
+        True
+    """
+    check_float(cost, "cost", ndim=3, finite=False)
+    B, n, m = cost.shape
+    mask_s = check_mask(mask_s, "mask_s", B, n, cost.device)
+    mask_t = check_mask(mask_t, "mask_t", B, m, cost.device)
+    valid = pair_mask(mask_s, mask_t)
+    check_float(cost, "cost", mask=valid)
+    if temperature <= 0 or max_iter < 1:
+        raise TensorError(f"need temperature > 0 and max_iter >= 1 (got {temperature}, {max_iter})")
+    dtype, device = cost.dtype, cost.device
+    scale = cost_scale(cost, mask_s, mask_t)
+    scaled = cost.masked_fill(~valid, 0.0) / (temperature * scale).view(B, 1, 1)
+    n_valid = mask_s.sum(-1).to(dtype)
+    m_valid = mask_t.sum(-1).to(dtype)
+    if unmatched is None:
+        row_bin = (m_valid - n_valid).clamp_min(0.0)
+        col_bin = (n_valid - m_valid).clamp_min(0.0)
+        bin_cost = 0.0
+        bin_bin = torch.zeros(B, dtype=torch.bool, device=device)
+    else:
+        if not np.isfinite(unmatched):
+            raise TensorError(f"unmatched must be finite, got {unmatched}")
+        row_bin, col_bin = m_valid, n_valid
+        bin_cost = float(unmatched) / temperature
+        bin_bin = torch.ones(B, dtype=torch.bool, device=device)
+    row_valid = torch.cat([mask_s, (row_bin > 0).unsqueeze(-1)], -1)
+    col_valid = torch.cat([mask_t, (col_bin > 0).unsqueeze(-1)], -1)
+    aug_valid = pair_mask(row_valid, col_valid)
+    aug_valid[:, n, m] = bin_bin & row_valid[:, n] & col_valid[:, m]
+    C = torch.full((B, n + 1, m + 1), bin_cost, dtype=dtype, device=device)
+    C[:, :n, :m] = scaled
+    C[:, n, m] = 0.0
+    tiny = torch.finfo(dtype).tiny
+    log_a = torch.cat(
+        [
+            torch.zeros_like(n_valid).unsqueeze(-1).expand(B, n),
+            row_bin.clamp_min(tiny).log().unsqueeze(-1),
+        ],
+        -1,
+    )
+    log_b = torch.cat(
+        [
+            torch.zeros_like(m_valid).unsqueeze(-1).expand(B, m),
+            col_bin.clamp_min(tiny).log().unsqueeze(-1),
+        ],
+        -1,
+    )
+    tol = max(tol, 32.0 * torch.finfo(dtype).eps)
+    plan = _SinkhornPlan.apply(C, log_a, log_b, aug_valid, row_valid, col_valid, max_iter, tol)
+    return plan[:, :n, :m] * valid
+
+
+def hard_assignment(
+    cost: Tensor,
+    *,
+    mask_s: Tensor | None = None,
+    mask_t: Tensor | None = None,
+) -> tuple[Tensor, Tensor]:
+    """Hard correspondence: exact minimum-cost linear assignment per pair.
+
+    Every sample of the smaller set is matched exactly once, every sample of the larger set
+    at most once (paper section 5, rectangular case). **Runs on the CPU**: each pair's valid
+    block is detached, copied to the host and solved by
+    :func:`scipy.optimize.linear_sum_assignment`; the results are returned on the input's
+    device. Not differentiable (use :func:`sinkhorn` for gradients).
+
+    Args:
+        cost: ``[B, n, m]`` finite costs; mask_s: bool ``[B, n]``; mask_t: bool ``[B, m]``.
+
+    Returns:
+        ``matrix [B, n, m]`` 0/1 in the dtype of ``cost``, and ``index [B, n]`` long: the
+        matched target sample of each source sample, -1 when unmatched or padded.
+
+    Example:
+        >>> M, idx = hard_assignment(torch.tensor([[[1.0, 0.0], [0.0, 1.0]]]))
+        >>> idx
+        tensor([[1, 0]])
+    """
+    check_float(cost, "cost", ndim=3, finite=False)
+    B, n, m = cost.shape
+    mask_s = check_mask(mask_s, "mask_s", B, n, cost.device)
+    mask_t = check_mask(mask_t, "mask_t", B, m, cost.device)
+    check_float(cost, "cost", mask=pair_mask(mask_s, mask_t))
+    host = cost.detach().to("cpu", torch.float64).numpy()
+    ms = mask_s.cpu().numpy()
+    mt = mask_t.cpu().numpy()
+    index = np.full((B, n), -1, dtype=np.int64)
+    for b in range(B):
+        rows = np.flatnonzero(ms[b])
+        cols = np.flatnonzero(mt[b])
+        try:
+            r, c = linear_sum_assignment(host[b][np.ix_(rows, cols)])
+        except ValueError as exc:  # pragma: no cover - inputs are validated finite
+            raise SolverError(f"linear assignment failed on batch item {b}: {exc}") from exc
+        index[b, rows[r]] = cols[c]
+    index_t = torch.from_numpy(index).to(cost.device)
+    matrix = torch.zeros(B, n, m + 1, dtype=cost.dtype, device=cost.device)
+    matrix.scatter_(-1, torch.where(index_t >= 0, index_t, m).unsqueeze(-1), 1.0)
+    return matrix[..., :m].contiguous(), index_t

@@ -1,0 +1,201 @@
+"""The unified spectral embedding (paper section 4, eq. 1-3).
+
+``A = [[P, R], [R^T, Q]]``, ``D = diag(A 1)``, ``L = D - A``; the generalized problem
+``L u = lambda D u`` is solved through ``L_sym = I - D^-1/2 A D^-1/2`` (same eigenvalues,
+``u = D^-1/2 g``) with batched :func:`torch.linalg.eigh`, every trivial (near-zero)
+eigenvector is dropped and the bottom ``d`` non-trivial ones are kept.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import torch
+from torch import Tensor
+
+from unispec_torch.errors import SolverError
+from unispec_torch.functional._validation import (
+    check_float,
+    check_mask,
+    check_same_device,
+    check_shape,
+    pair_mask,
+)
+from unispec_torch.functional.affinity import balance as coupling_balance
+
+# L_sym's spectrum lies in [0, 2]; padded and isolated nodes are parked on this decoupled
+# diagonal value so that they sort above every real eigenvalue and are never kept.
+_PARKED_EIGENVALUE = 3.0
+
+
+def default_trivial_tol(dtype: torch.dtype) -> float:
+    """Eigenvalues of ``L_sym`` below this count as zero (one per connected component)."""
+    return 1e-9 if dtype == torch.float64 else 1e-5
+
+
+class _KeptEigenpairs(torch.autograd.Function):
+    """Eigenpairs ``c_b .. c_b + d - 1`` of a batch of symmetric matrices (``c_b`` = trivial
+    count of item ``b``), with a backward that keeps only the projector-invariant part.
+
+    The usual eigenvector derivative has ``(v_i^T g_j) / (lambda_j - lambda_i)`` for every
+    ``i != j``. Downstream losses here depend on distances between rows of the embedding,
+    which are invariant to rotations inside the kept subspace; for them ``V_K^T G`` is
+    symmetric and the terms with ``i, j`` both kept cancel exactly. They are dropped, so
+    repeated eigenvalues inside the kept subspace cost nothing. Terms across the cut (the
+    trivial eigenvectors below, the dropped ones above) use the spectral gap. Where a gap is
+    at or below ``gap_tol`` (a repeated eigenvalue split by the cut) the subspace, and so
+    the loss, is not differentiable: those terms are set to 0 with a RuntimeWarning.
+    """
+
+    @staticmethod
+    def forward(ctx, L: Tensor, dim: int, trivial_tol: float, gap_tol: float):
+        evals, evecs = torch.linalg.eigh(L)
+        B, N = evals.shape
+        trivial = (evals < trivial_tol).sum(-1)  # [B]
+        offset = torch.arange(dim, device=L.device)
+        index = (trivial.unsqueeze(-1) + offset).clamp_max(N - 1)  # [B, d]; checked by caller
+        kept_evals = evals.gather(-1, index)
+        kept_evecs = evecs.gather(-1, index.unsqueeze(1).expand(B, N, dim))
+        ctx.save_for_backward(evals, evecs, index, kept_evals, kept_evecs)
+        ctx.gap_tol = gap_tol
+        ctx.mark_non_differentiable(trivial)
+        return kept_evecs, kept_evals, trivial
+
+    @staticmethod
+    def backward(ctx, grad_evecs, grad_evals, _grad_trivial):
+        evals, evecs, index, kept_evals, kept_evecs = ctx.saved_tensors
+        B, N = evals.shape
+        dim = index.shape[-1]
+        positions = torch.arange(N, device=evals.device).view(1, N, 1)
+        first = index[:, :1].unsqueeze(1)
+        is_kept = (positions >= first) & (positions < first + dim)  # [B, N, 1]
+        dgrad = torch.zeros_like(evecs[..., :0])
+        if grad_evecs is not None:
+            proj = evecs.mT @ grad_evecs  # [B, N, d]
+            gap = kept_evals.unsqueeze(-2) - evals.unsqueeze(-1)  # [B, N, d]
+            singular = (gap.abs() <= ctx.gap_tol) & ~is_kept
+            if bool(singular.any()):
+                warnings.warn(
+                    "unified_spectral_embedding backward: an eigenvalue is repeated across "
+                    "the cut between kept and dropped eigenvectors; the embedding is not "
+                    f"differentiable there ({int(singular.sum())} term(s) set to 0)",
+                    RuntimeWarning,
+                    stacklevel=2,
+                )
+            use = ~is_kept & ~singular
+            coeff = torch.where(use, proj / torch.where(use, gap, torch.ones_like(gap)), 0.0)
+            dgrad = evecs @ coeff  # [B, N, d]
+        dL = dgrad @ kept_evecs.mT if grad_evecs is not None else 0.0
+        if grad_evals is not None:
+            dL = dL + (kept_evecs * grad_evals.unsqueeze(-2)) @ kept_evecs.mT
+        if not isinstance(dL, Tensor):
+            return None, None, None, None
+        return 0.5 * (dL + dL.mT), None, None, None
+
+
+def unified_spectral_embedding(
+    P: Tensor,
+    Q: Tensor,
+    R: Tensor,
+    *,
+    mask_s: Tensor | None = None,
+    mask_t: Tensor | None = None,
+    dim: int = 10,
+    balance: bool = True,
+    trivial_tol: float | None = None,
+    gap_tol: float = 0.0,
+    fix_signs: bool = True,
+) -> tuple[Tensor, Tensor, Tensor]:
+    """Joint spectral coordinates of two shapes' samples (paper eq. 1-3).
+
+    ``A = [[P, beta R], [beta R^T, Q]]`` with ``beta`` from
+    :func:`~unispec_torch.functional.affinity.balance` (``balance=True``) or 1 (the paper);
+    ``L_sym = I - D^-1/2 A D^-1/2`` is diagonalised with batched ``torch.linalg.eigh``.
+    Per pair, every eigenvalue below ``trivial_tol`` (one per connected component of ``A``;
+    counted, not assumed to be one) is dropped, the next ``dim`` are kept and
+    ``U = D^-1/2 g`` is returned, so that ``L u = lambda D u`` and ``U^T D U = I``.
+
+    Padded nodes and isolated valid nodes (degree 0, e.g. from an underflowing affinity)
+    are parked on a decoupled diagonal above the spectrum: they never produce a spurious
+    mode; isolated nodes get the zero embedding (with a RuntimeWarning).
+
+    Gradients: custom backward exact for losses that depend on the embedding only through
+    distances between its rows (invariant to rotations of the kept subspace), finite for
+    repeated eigenvalues inside the kept subspace. No gradient exists when an eigenvalue is
+    repeated exactly across the cut (``lambda_{c+d} = lambda_{c+d-1}``): those terms are set
+    to 0 with a RuntimeWarning (``gap_tol`` widens the test). A loss on raw coordinates
+    (not rotation-invariant) does not get its exact gradient.
+
+    Args:
+        P: ``[B, n, n]`` source spatial affinity; Q: ``[B, m, m]``; R: ``[B, n, m]`` cross.
+        mask_s: bool ``[B, n]``; mask_t: bool ``[B, m]``.
+        dim: ``d``, number of kept eigenvectors.
+        balance: rescale ``R`` by ``beta``.
+        trivial_tol: eigenvalue threshold for trivial modes (default 1e-9 in float64,
+            1e-5 in float32; ``L_sym``'s spectrum lies in ``[0, 2]``).
+        gap_tol: gaps at or below this are treated as zero in the backward.
+        fix_signs: make the largest-magnitude entry of each eigenvector positive
+            (deterministic output; distances are unaffected).
+
+    Returns:
+        ``U_s [B, n, d]``, ``U_t [B, m, d]`` (0 on padding), ``evals [B, d]`` ascending.
+
+    Raises:
+        SolverError: a pair has fewer than ``trivial + dim`` connected (valid, non-isolated)
+            nodes.
+
+    Example:
+        >>> P = torch.ones(1, 6, 6) - torch.eye(6); R = torch.eye(6)[None]
+        >>> U_s, U_t, evals = unified_spectral_embedding(P, P, R, dim=2)
+        >>> U_s.shape, evals.shape
+        (torch.Size([1, 6, 2]), torch.Size([1, 2]))
+    """
+    check_float(P, "P", ndim=3)
+    check_float(Q, "Q", ndim=3)
+    check_float(R, "R", ndim=3)
+    check_same_device(("P", P), ("Q", Q), ("R", R))
+    B, n, m = R.shape
+    check_shape(P, "P", (B, n, n))
+    check_shape(Q, "Q", (B, m, m))
+    mask_s = check_mask(mask_s, "mask_s", B, n, R.device)
+    mask_t = check_mask(mask_t, "mask_t", B, m, R.device)
+    if dim < 1:
+        raise SolverError(f"dim must be >= 1, got {dim}")
+    for name, x in (("P", P), ("Q", Q), ("R", R)):
+        if bool((x < 0).any()):
+            raise SolverError(f"{name} must be a non-negative affinity")
+    if balance:
+        R = R * coupling_balance(P, Q, R, mask_s=mask_s, mask_t=mask_t).view(B, 1, 1)
+    nodes = torch.cat([mask_s, mask_t], -1)  # [B, N]
+    A = torch.cat([torch.cat([P, R], -1), torch.cat([R.mT, Q], -1)], -2)
+    A = A * pair_mask(nodes, nodes)
+    degree = A.sum(-1)
+    active = nodes & (degree > 0)
+    isolated = int((nodes & ~active).sum())
+    if isolated:
+        warnings.warn(
+            f"unified_spectral_embedding: {isolated} isolated node(s) (degree 0); they get "
+            "the zero embedding",
+            RuntimeWarning,
+            stacklevel=2,
+        )
+    safe_degree = torch.where(active, degree, torch.ones_like(degree))
+    d_inv_sqrt = torch.where(active, safe_degree.rsqrt(), torch.zeros_like(degree))
+    normalized = d_inv_sqrt.unsqueeze(-1) * A * d_inv_sqrt.unsqueeze(-2)
+    diagonal = torch.where(active, 1.0, _PARKED_EIGENVALUE).to(A.dtype)
+    L = torch.diag_embed(diagonal) - normalized * pair_mask(active, active)
+    tol = default_trivial_tol(A.dtype) if trivial_tol is None else trivial_tol
+    g, evals, trivial = _KeptEigenpairs.apply(L, dim, tol, gap_tol)
+    short = (active.sum(-1) < trivial + dim).nonzero().flatten().tolist()
+    if short:
+        raise SolverError(
+            f"unified_spectral_embedding: batch item(s) {short[:5]} have fewer connected nodes "
+            f"({active.sum(-1)[short[:5]].tolist()}) than trivial modes "
+            f"({trivial[short[:5]].tolist()}) + dim ({dim})"
+        )
+    if fix_signs:
+        peak = g.detach().abs().argmax(1, keepdim=True)
+        sign = torch.sign(g.detach().gather(1, peak))
+        g = g * torch.where(sign == 0, 1.0, sign)
+    U = d_inv_sqrt.unsqueeze(-1) * g
+    return U[:, :n], U[:, n:], evals
