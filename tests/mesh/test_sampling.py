@@ -1,0 +1,139 @@
+"""Farthest-point and importance sampling (unispec_torch.mesh.sampling)."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+import trimesh
+
+from unispec_torch.errors import ConfigError, SamplingError
+from unispec_torch.mesh import (
+    GeodesicSolver,
+    MeshRepairWarning,
+    extremity_vertex,
+    farthest_point_sampling,
+    importance_sampling,
+    load_mesh,
+)
+
+
+@pytest.fixture(scope="module")
+def sphere():
+    return load_mesh(trimesh.creation.icosphere(subdivisions=3))
+
+
+@pytest.fixture(scope="module")
+def sphere_solver(sphere):
+    return GeodesicSolver(sphere)
+
+
+def _covering_radii(distances):
+    """r_k = max_v min_{i < k} d(s_i, v) for k = 1..n."""
+    return np.minimum.accumulate(distances, axis=0).max(axis=1)
+
+
+def test_fps_distances_covering_and_spacing(sphere, sphere_solver):
+    idx, dist = farthest_point_sampling(sphere, 40, solver=sphere_solver, start=0)
+    assert idx.dtype == np.int64 and idx.shape == (40,) and len(np.unique(idx)) == 40
+    assert idx[0] == 0 and dist.shape == (40, sphere.num_vertices)
+    np.testing.assert_allclose(dist, sphere_solver.distances(idx))  # the rows are the fields
+    radii = _covering_radii(dist)
+    assert np.all(np.diff(radii) <= 1e-12)  # monotone
+    assert radii[-1] < 0.5 * radii[4]  # and actually decreasing
+    # each insertion is the farthest vertex: its distance to the previous samples is r_{k-1}
+    nearest = np.minimum.accumulate(dist, axis=0)
+    for k in range(1, 40):
+        assert nearest[k - 1, idx[k]] == pytest.approx(radii[k - 1])
+    # 2-approximation of k-centre: samples are at least r_n apart
+    pair = dist[:, idx]
+    assert pair[~np.eye(40, dtype=bool)].min() >= radii[-1] - 1e-9
+
+
+def test_fps_deterministic_and_starts(sphere, sphere_solver):
+    a, _ = farthest_point_sampling(sphere, 10, solver=sphere_solver, start="random", seed=3)
+    b, _ = farthest_point_sampling(sphere, 10, solver=sphere_solver, start="random", seed=3)
+    c, _ = farthest_point_sampling(sphere, 10, solver=sphere_solver, start="random", seed=4)
+    np.testing.assert_array_equal(a, b)
+    assert a[0] != c[0]
+    e, _ = farthest_point_sampling(sphere, 3, solver=sphere_solver)
+    assert e[0] == extremity_vertex(sphere)
+
+
+def test_fps_all_vertices_and_components():
+    a = trimesh.creation.icosphere(subdivisions=1)
+    b = trimesh.creation.icosphere(subdivisions=0)
+    v = np.vstack([a.vertices, b.vertices + [5.0, 0, 0]])
+    f = np.vstack([a.faces, b.faces + len(a.vertices)])
+    mesh = load_mesh((v, f))
+    idx, dist = farthest_point_sampling(mesh, 2, start=0)
+    assert idx[1] >= len(a.vertices)  # the second sample goes to the other component
+    assert np.isinf(dist[0, len(a.vertices):]).all()
+    idx, _ = farthest_point_sampling(mesh, mesh.num_vertices, start=0)
+    assert sorted(idx.tolist()) == list(range(mesh.num_vertices))
+
+
+def test_too_many_samples_and_bad_arguments(sphere, sphere_solver):
+    with pytest.raises(SamplingError, match="requested 643 samples but the mesh has only 642"):
+        farthest_point_sampling(sphere, 643, solver=sphere_solver)
+    with pytest.raises(SamplingError, match="requested 1000 samples"):
+        importance_sampling(sphere, 1000)
+    with pytest.raises(SamplingError, match="at least 1"):
+        farthest_point_sampling(sphere, 0, solver=sphere_solver)
+    with pytest.raises(SamplingError, match="integer"):
+        farthest_point_sampling(sphere, 2.5, solver=sphere_solver)
+    with pytest.raises(SamplingError, match=r"start vertex 999 outside \[0, 642\)"):
+        farthest_point_sampling(sphere, 5, solver=sphere_solver, start=999)
+    with pytest.raises(ConfigError, match="start must be"):
+        farthest_point_sampling(sphere, 5, solver=sphere_solver, start="middle")
+
+
+def test_extremity_is_a_tip_and_pose_stable():
+    # an elongated capsule: the extremity must be near one of its two tips
+    capsule = load_mesh(trimesh.creation.capsule(height=4.0, radius=0.5, count=[24, 24]))
+    e = extremity_vertex(capsule)
+    assert abs(capsule.vertices[e, 2]) > 2.3
+    # a bent copy (same vertex order) starts at the same or the mirror tip
+    v = capsule.vertices.copy()
+    angle = 0.4 * v[:, 2]
+    bent = np.c_[v[:, 0] * np.cos(angle) - 0 * v[:, 1], v[:, 1], v[:, 2]]
+    bent_mesh = load_mesh((bent, capsule.faces))
+    e2 = extremity_vertex(bent_mesh)
+    assert np.sign(capsule.vertices[e2, 2]) == np.sign(capsule.vertices[e, 2]) or abs(
+        capsule.vertices[e2, 2]
+    ) > 2.3
+
+
+def test_importance_sampling_covers_area(sphere):
+    idx, dist, areas = importance_sampling(sphere, 30, seed=1, return_areas=True)
+    assert idx.shape == (30,) and len(np.unique(idx)) == 30 and dist.shape == (30, 642)
+    assert areas.sum() == pytest.approx(sphere.area)
+    # evenly spread: the largest gap is within a small factor of the ideal covering radius
+    covering = dist.min(axis=0).max()
+    assert covering < 3.0 * np.sqrt(sphere.area / (30 * np.pi))
+    again, _ = importance_sampling(sphere, 30, seed=1)
+    np.testing.assert_array_equal(idx, again)
+
+
+def test_real_mesh_sampling(shared_data):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", MeshRepairWarning)
+        camel = load_mesh(shared_data / "camel_gallop" / "camel-gallop-01.off")
+    solver = GeodesicSolver(camel)
+    idx, dist = farthest_point_sampling(camel, 50, solver=solver)
+    radii = _covering_radii(dist)
+    assert np.all(np.diff(radii) <= 1e-12) and np.isfinite(dist).all()
+    imp, imp_dist = importance_sampling(camel, 50, solver=solver)
+    assert len(np.unique(imp)) == 50 and np.isfinite(imp_dist).all()
+
+
+def test_extremity_consistent_across_tosca_poses(shared_data):
+    cat0 = load_mesh(shared_data / "tosca" / "cat0.off")
+    cat1 = load_mesh(shared_data / "tosca" / "cat1.off")
+    a, b = extremity_vertex(cat0), extremity_vertex(cat1)
+    sym = np.loadtxt(shared_data / "tosca" / "cat.sym", dtype=np.int64) - 1
+    d = GeodesicSolver(cat0, method="dijkstra").distances([a])[0]
+    scale = d.max()
+    # same point or its mirror image, up to a few percent of the diameter
+    assert min(d[b], d[sym[b]]) < 0.05 * scale
