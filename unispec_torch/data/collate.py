@@ -47,9 +47,9 @@ class MeshBatch:
         num_vertices: int64 ``[B]``.
         vertex_mask: bool ``[B, N]``.
         pos: float32 ``[B, N, 3]``.
-        evals: float32 ``[B, K]`` (``K`` the smallest count over the batch: the first ``K``
-            eigenpairs of every mesh).
-        evecs: float32 ``[B, N, K]``, zero on padding.
+        evals: float32 ``[B, K]`` (``K`` the largest count; padded with 0).
+        eval_mask: bool ``[B, K]``, False for padded eigenpairs.
+        evecs: float32 ``[B, N, K]``, zero on padding (rows and columns).
         mass: float32 ``[B, N]``, zero on padding.
         hks: float32 ``[B, N, T]``.
         sample_index: int64 ``[B, n]``, local vertex indices, 0 on padding.
@@ -64,6 +64,7 @@ class MeshBatch:
     vertex_mask: Tensor
     pos: Tensor | None = None
     evals: Tensor | None = None
+    eval_mask: Tensor | None = None
     evecs: Tensor | None = None
     mass: Tensor | None = None
     hks: Tensor | None = None
@@ -212,10 +213,15 @@ def _side_batch(pairs: Sequence[PairData], side: str) -> MeshBatch:
         raise TensorError(f"mass_{side} has {out.mass.shape[1]} entries for {max_n} vertices")
     evals, evecs = get("evals"), get("evecs")
     if evals is not None:
-        k = min(int(v.numel()) for v in evals)
-        out.evals = torch.stack([v.reshape(-1)[:k].float() for v in evals])
+        # different eigenpair counts: zero padding (a zero eigenvector column adds nothing to
+        # a spectral sum) plus eval_mask for the ops that look at eigenvalues themselves
+        out.evals = pad_sequence_2d([v.reshape(-1).float() for v in evals])
+        lengths = torch.tensor([v.numel() for v in evals])
+        out.eval_mask = torch.arange(out.evals.shape[1]).unsqueeze(0) < lengths.unsqueeze(1)
         if evecs is not None:
-            out.evecs = pad_sequence_2d([v[:, :k].float() for v in evecs])
+            out.evecs = pad_sequence_2d([v.float() for v in evecs])
+            if out.evecs.shape[2] != out.evals.shape[1]:
+                raise TensorError(f"evecs_{side} and evals_{side} disagree on the count K")
     for name in ("sample_index", "anchor_index"):
         values = get(name)
         if values is None:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import hashlib
+
 import numpy as np
 import torch
 from torch_geometric.data import Data
@@ -27,8 +29,10 @@ class SamplePoints(BaseTransform):
     Args:
         num_samples: ``n``; a mesh with fewer vertices raises :class:`SamplingError`.
         method: ``"fps"`` or ``"importance"``.
-        seed: the sampler's seed (FPS starts from an extremity vertex, so it is
-            deterministic whatever the seed).
+        start: FPS start, ``"extremity"`` (deterministic) or ``"random"`` (seeded).
+        seed: the seed of importance sampling and of ``start="random"``; ``None`` derives it
+            from the mesh's coordinates, so two meshes (e.g. the two sides of a training pair)
+            get independent samples while each result stays reproducible.
         geodesics: geodesic solver method (``"heat"``, ``"dijkstra"``, ``"exact"``).
         cache: an :class:`~unispec_torch.mesh.OperatorCache`, a folder, or ``None``.
 
@@ -45,7 +49,8 @@ class SamplePoints(BaseTransform):
         num_samples: int = 200,
         *,
         method: str = "fps",
-        seed: int = 0,
+        start: str = "extremity",
+        seed: int | None = 0,
         geodesics: str = "heat",
         cache=None,
     ) -> None:
@@ -53,15 +58,24 @@ class SamplePoints(BaseTransform):
             raise ConfigError(f"num_samples must be a positive int, got {num_samples!r}")
         if method not in ("fps", "importance"):
             raise ConfigError(f"method must be 'fps' or 'importance', got {method!r}")
+        if start not in ("extremity", "random"):
+            raise ConfigError(f"start must be 'extremity' or 'random', got {start!r}")
         self.num_samples = num_samples
         self.method = method
+        self.start = start
         self.seed = seed
         self.geodesics = geodesics
         self.cache = cache
 
-    def params(self) -> dict:
-        return {"n": self.num_samples, "method": self.method, "seed": self.seed,
-                "geodesics": self.geodesics}
+    def _seed(self, mesh) -> int:
+        if self.seed is not None:
+            return int(self.seed)
+        digest = hashlib.sha1(np.ascontiguousarray(mesh.vertices, dtype=np.float64).tobytes())
+        return int.from_bytes(digest.digest()[:4], "little")
+
+    def params(self, mesh) -> dict:
+        return {"n": self.num_samples, "method": self.method, "start": self.start,
+                "seed": self._seed(mesh), "geodesics": self.geodesics}
 
     def sample(self, mesh) -> tuple[np.ndarray, np.ndarray]:
         """``(indices int64 [n], distances float64 [n, N])`` for a TriMesh, cached."""
@@ -75,14 +89,19 @@ class SamplePoints(BaseTransform):
 
         def compute():
             solver = GeodesicSolver(mesh, method=self.geodesics)
-            sampler = farthest_point_sampling if self.method == "fps" else importance_sampling
-            index, dist = sampler(mesh, self.num_samples, solver=solver, seed=self.seed)
+            seed = self._seed(mesh)
+            if self.method == "fps":
+                index, dist = farthest_point_sampling(
+                    mesh, self.num_samples, solver=solver, start=self.start, seed=seed
+                )
+            else:
+                index, dist = importance_sampling(mesh, self.num_samples, solver=solver, seed=seed)
             return np.asarray(index, dtype=np.int64), np.asarray(dist, dtype=np.float64)
 
         cache = as_cache(self.cache)
         if cache is None:
             return compute()
-        return cache.get_or_compute(mesh, "samples", self.params(), compute)
+        return cache.get_or_compute(mesh, "samples", self.params(mesh), compute)
 
     def forward(self, data: Data) -> Data:
         mesh = data_to_mesh(data, "SamplePoints")
