@@ -200,15 +200,30 @@ def _build_cage(prop: dict[str, float]) -> tuple[np.ndarray, np.ndarray, tuple[_
     bones: list[_Bone] = []
 
     def add_bone(name, parent, start, end, thickness, dofs):
-        bones.append(_Bone(name, parent, np.asarray(start, float), np.asarray(end, float),
-                           thickness, tuple(dofs)))
+        bones.append(
+            _Bone(
+                name,
+                parent,
+                np.asarray(start, float),
+                np.asarray(end, float),
+                thickness,
+                tuple(dofs),
+            )
+        )
         return len(bones) - 1
 
     mid_z = height / 2
-    back = add_bone("torso_back", -1, (0.0, 0.0, mid_z), (-0.9 * half_l, 0.0, mid_z),
-                    0.5 * height, ())
-    front = add_bone("torso_front", back, (0.0, 0.0, mid_z), (0.9 * half_l, 0.0, mid_z),
-                     0.5 * height, (("spine_bend", _Z), ("spine_arch", -_Y)))
+    back = add_bone(
+        "torso_back", -1, (0.0, 0.0, mid_z), (-0.9 * half_l, 0.0, mid_z), 0.5 * height, ()
+    )
+    front = add_bone(
+        "torso_front",
+        back,
+        (0.0, 0.0, mid_z),
+        (0.9 * half_l, 0.0, mid_z),
+        0.5 * height,
+        (("spine_bend", _Z), ("spine_arch", -_Y)),
+    )
 
     leg_len, leg_w = prop["leg_length"], prop["leg_width"]
     cell_x, cell_y = 2 * half_l / nx, 2 * half_w / ny
@@ -224,8 +239,14 @@ def _build_cage(prop: dict[str, float]) -> tuple[np.ndarray, np.ndarray, tuple[_
         cage.extrude(face, [(knee, -_Z, 0.8 * square), (foot, -_Z, 0.65 * square)])
         hip = c + (0, 0, 0.25 * height)
         parent = front if leg.startswith("front") else back
-        upper = add_bone(f"{leg}_upper", parent, hip, knee, 0.5 * leg_w,
-                         ((f"{leg}_hip_swing", -_Y), (f"{leg}_hip_spread", _X)))
+        upper = add_bone(
+            f"{leg}_upper",
+            parent,
+            hip,
+            knee,
+            0.5 * leg_w,
+            ((f"{leg}_hip_swing", -_Y), (f"{leg}_hip_spread", _X)),
+        )
         add_bone(f"{leg}_lower", upper, knee, foot, 0.4 * leg_w, ((f"{leg}_knee", -_Y),))
 
     # neck and head from the upper middle quad of the front face, tail from the back one
@@ -237,14 +258,23 @@ def _build_cage(prop: dict[str, float]) -> tuple[np.ndarray, np.ndarray, tuple[_
     head_base = c + neck_len * neck_dir
     head_mid = head_base + (0.45 * head_len, 0.0, 0.05)
     snout = head_base + (head_len, 0.0, -0.1 * head_len)
-    cage.extrude(neck_face, [
-        (neck_mid, neck_dir, (1.0, 0.75, 0.75)),
-        (head_base, _X + 0.5 * _Z, (1.0, 0.8, 0.8)),
-        (head_mid, _X, (1.0, 1.2, 1.1)),
-        (snout, _X, (1.0, 0.55, 0.55)),
-    ])
-    neck = add_bone("neck", front, c - (0.15 * half_l, 0, 0), head_base, 0.5 * cell_y,
-                    (("neck_pitch", -_Y), ("neck_yaw", _Z)))
+    cage.extrude(
+        neck_face,
+        [
+            (neck_mid, neck_dir, (1.0, 0.75, 0.75)),
+            (head_base, _X + 0.5 * _Z, (1.0, 0.8, 0.8)),
+            (head_mid, _X, (1.0, 1.2, 1.1)),
+            (snout, _X, (1.0, 0.55, 0.55)),
+        ],
+    )
+    neck = add_bone(
+        "neck",
+        front,
+        c - (0.15 * half_l, 0, 0),
+        head_base,
+        0.5 * cell_y,
+        (("neck_pitch", -_Y), ("neck_yaw", _Z)),
+    )
     add_bone("head", neck, head_base, snout, 0.6 * cell_y, (("head_pitch", -_Y), ("head_yaw", _Z)))
 
     tail_face = faces[(0, -1, 1, 1)]
@@ -253,8 +283,9 @@ def _build_cage(prop: dict[str, float]) -> tuple[np.ndarray, np.ndarray, tuple[_
     tail_dir = np.array([-0.9, 0.0, 0.35])
     tail_dir /= np.linalg.norm(tail_dir)
     t1, t2, t3 = (c + f * tail_len * tail_dir for f in (0.33, 0.66, 1.0))
-    cage.extrude(tail_face, [(t1, -_X, (1, 0.5, 0.5)), (t2, -_X, (1, 0.4, 0.4)),
-                             (t3, -_X, (1, 0.3, 0.3))])
+    cage.extrude(
+        tail_face, [(t1, -_X, (1, 0.5, 0.5)), (t2, -_X, (1, 0.4, 0.4)), (t3, -_X, (1, 0.3, 0.3))]
+    )
     tail = add_bone("tail", back, c, t2, 0.25 * cell_y, (("tail_pitch", _Y), ("tail_yaw", _Z)))
     add_bone("tail_tip", tail, t2, t3, 0.2 * cell_y, (("tail_tip_pitch", _Y), ("tail_tip_yaw", _Z)))
 
