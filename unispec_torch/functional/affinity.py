@@ -25,6 +25,12 @@ from unispec_torch.functional._validation import (
 )
 
 
+def _negative_slack(x: Tensor, valid: Tensor) -> float:
+    """How far below 0 a non-negative input may be (rounding, finite-difference probes)."""
+    finite = x.detach().masked_fill(~valid | ~torch.isfinite(x.detach()), 0.0)
+    return 1e-5 * max(float(finite.abs().amax()) if finite.numel() else 0.0, 1.0)
+
+
 def pairwise_sq_distances(x: Tensor, y: Tensor, mask_x: Tensor, mask_y: Tensor) -> Tensor:
     """Squared Euclidean distances ``[B, n, m]`` between rows of ``x [B,n,C]`` and ``y [B,m,C]``.
 
@@ -191,7 +197,7 @@ def spatial_affinity(
     mask = check_mask(mask, "mask", B, n, distances.device)
     valid = pair_mask(mask, mask)
     check_float(distances, "distances", mask=valid, allow_inf=True)
-    if bool((distances.masked_fill(~valid, 0.0) < 0).any()):
+    if bool((distances.masked_fill(~valid, 0.0) < -_negative_slack(distances, valid)).any()):
         raise TensorError("distances must be >= 0")
     w = as_batch_scalar(w, "w", B, distances)
     finite = valid & torch.isfinite(distances)
@@ -280,7 +286,7 @@ def slh_orthogonalize(
         ``[B, n, m]``; 0 on padded rows/columns. An all-zero ``R~`` gives all zeros.
 
     Example:
-        >>> slh_orthogonalize(torch.tensor([[[0.5, 2.0], [2.0, 0.5]]]))
+        >>> slh_orthogonalize(torch.tensor([[[0.5, 2.0], [2.0, 0.5]]])).round(decimals=3)
         tensor([[[0., 1.],
                  [1., 0.]]])
     """

@@ -15,7 +15,6 @@ from unispec_torch.errors import SolverError, TensorError
 from unispec_torch.functional._validation import (
     check_float,
     check_mask,
-    masked_lower_median,
     pair_mask,
 )
 from unispec_torch.functional.affinity import _check_pair, pairwise_sq_distances
@@ -56,13 +55,13 @@ def embedding_cost(
 
 
 def cost_scale(cost: Tensor, mask_s: Tensor, mask_t: Tensor) -> Tensor:
-    """Lower median of the valid entries of ``cost`` per pair ``[B]`` (mean, then 1, if 0)."""
-    B = cost.shape[0]
-    valid = pair_mask(mask_s, mask_t).reshape(B, -1)
-    flat = cost.reshape(B, -1)
-    median = masked_lower_median(flat, valid)
-    mean = (flat * valid).sum(-1) / valid.sum(-1)
-    scale = torch.where(median > 0, median, mean)
+    """Mean of the valid entries of ``cost`` per pair ``[B]`` (1 where that is 0).
+
+    The mean rather than the median: it is smooth, so the temperature's dependence on the
+    cost does not put a kink in the gradient where costs tie (symmetric shapes).
+    """
+    valid = pair_mask(mask_s, mask_t)
+    scale = (cost * valid).sum((1, 2)) / valid.sum((1, 2))
     return torch.where(scale > 0, scale, torch.ones_like(scale))
 
 
@@ -169,7 +168,7 @@ class _SinkhornPlan(torch.autograd.Function):
         # Schur complement on the columns; 1 1^T (valid columns) fixes the gauge f + c, g - c
         S = torch.diag_embed(b) - plan.mT @ (plan / a_safe.unsqueeze(-1))
         S = S + cv.unsqueeze(-1) * cv.unsqueeze(-2) + torch.diag_embed(1.0 - cv)
-        rhs = W.sum(-2) - plan.mT @ (W.sum(-1) / a_safe).unsqueeze(-1)[..., 0]
+        rhs = W.sum(-2) - (plan.mT @ (W.sum(-1) / a_safe).unsqueeze(-1)).squeeze(-1)
         y = torch.linalg.solve(S, (rhs * cv).unsqueeze(-1)).squeeze(-1)
         x = (W.sum(-1) - (plan @ y.unsqueeze(-1)).squeeze(-1)) / a_safe
         x = x * row_valid
@@ -189,13 +188,13 @@ def sinkhorn(
 ) -> Tensor:
     """Soft correspondence: masked entropic optimal transport (log-stabilised Sinkhorn).
 
-    ``S = argmin_S <S, C> - eps H(S)`` with ``eps = temperature * median(valid C)`` (so the
+    ``S = argmin_S <S, C> - eps H(S)`` with ``eps = temperature * mean(valid C)`` (so the
     temperature means the same at every cost scale). Marginals:
 
     - ``unmatched=None`` (the paper's rule, section 5): every sample of the smaller set has
       mass 1 and every sample of the larger set receives at most 1; the surplus
       ``|n - m|`` goes to a zero-cost dustbin. ``n == m`` gives a doubly stochastic matrix.
-    - ``unmatched=u``: both sides get a dustbin at cost ``u * median(valid C)``; any sample
+    - ``unmatched=u``: both sides get a dustbin at cost ``u * mean(valid C)``; any sample
       may stay (partly) unmatched, rows and columns sum to at most 1.
 
     Iterates until the row marginals are within ``max(tol, 32 eps_dtype)`` or ``max_iter``

@@ -13,7 +13,7 @@ import warnings
 import torch
 from torch import Tensor
 
-from unispec_torch.errors import SolverError
+from unispec_torch.errors import SolverError, TensorError
 from unispec_torch.functional._validation import (
     check_float,
     check_mask,
@@ -103,7 +103,7 @@ def unified_spectral_embedding(
     dim: int = 10,
     balance: bool = True,
     trivial_tol: float | None = None,
-    gap_tol: float = 0.0,
+    gap_tol: float | None = None,
     fix_signs: bool = True,
 ) -> tuple[Tensor, Tensor, Tensor]:
     """Joint spectral coordinates of two shapes' samples (paper eq. 1-3).
@@ -127,13 +127,15 @@ def unified_spectral_embedding(
     (not rotation-invariant) does not get its exact gradient.
 
     Args:
-        P: ``[B, n, n]`` source spatial affinity; Q: ``[B, m, m]``; R: ``[B, n, m]`` cross.
+        P: ``[B, n, n]`` source spatial affinity; Q: ``[B, m, m]`` (both symmetrised);
+            R: ``[B, n, m]`` cross affinity.
         mask_s: bool ``[B, n]``; mask_t: bool ``[B, m]``.
         dim: ``d``, number of kept eigenvectors.
         balance: rescale ``R`` by ``beta``.
         trivial_tol: eigenvalue threshold for trivial modes (default 1e-9 in float64,
             1e-5 in float32; ``L_sym``'s spectrum lies in ``[0, 2]``).
-        gap_tol: gaps at or below this are treated as zero in the backward.
+        gap_tol: gaps at or below this are treated as zero in the backward (default
+            ``64 eps`` of the dtype: the eigenvalues' rounding level).
         fix_signs: make the largest-magnitude entry of each eigenvector positive
             (deterministic output; distances are unaffected).
 
@@ -162,8 +164,12 @@ def unified_spectral_embedding(
     if dim < 1:
         raise SolverError(f"dim must be >= 1, got {dim}")
     for name, x in (("P", P), ("Q", Q), ("R", R)):
-        if bool((x < 0).any()):
-            raise SolverError(f"{name} must be a non-negative affinity")
+        # tolerance: rounding (or a finite-difference probe) may push a 0 slightly below
+        if bool((x < -1e-5 * x.detach().abs().amax().clamp_min(1.0)).any()):
+            raise TensorError(f"{name} must be a non-negative affinity")
+    # eigh reads one triangle only; symmetrising makes the gradient the symmetric one
+    P = 0.5 * (P + P.mT)
+    Q = 0.5 * (Q + Q.mT)
     if balance:
         R = R * coupling_balance(P, Q, R, mask_s=mask_s, mask_t=mask_t).view(B, 1, 1)
     nodes = torch.cat([mask_s, mask_t], -1)  # [B, N]
@@ -185,6 +191,8 @@ def unified_spectral_embedding(
     diagonal = torch.where(active, 1.0, _PARKED_EIGENVALUE).to(A.dtype)
     L = torch.diag_embed(diagonal) - normalized * pair_mask(active, active)
     tol = default_trivial_tol(A.dtype) if trivial_tol is None else trivial_tol
+    if gap_tol is None:
+        gap_tol = 64.0 * torch.finfo(A.dtype).eps
     g, evals, trivial = _KeptEigenpairs.apply(L, dim, tol, gap_tol)
     short = (active.sum(-1) < trivial + dim).nonzero().flatten().tolist()
     if short:

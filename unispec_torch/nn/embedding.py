@@ -25,7 +25,7 @@ class UnifiedSpectralEmbedding(nn.Module):
         *,
         balance: bool = True,
         trivial_tol: float | None = None,
-        gap_tol: float = 0.0,
+        gap_tol: float | None = None,
     ):
         super().__init__()
         self.dim = dim
