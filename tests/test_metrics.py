@@ -6,9 +6,7 @@ import math
 
 import numpy as np
 import pytest
-import scipy.sparse as sp
 import torch
-from scipy.sparse.csgraph import dijkstra
 
 from unispec_torch.errors import MeshError, MeshFileError, TensorError
 from unispec_torch.metrics import (
@@ -243,19 +241,6 @@ def test_load_ground_truth(tmp_path):
         load_ground_truth(np.array([0, 1, 3]), 3, 3)
 
 
-class _EdgeDijkstra:
-    """Edge-graph Dijkstra on a mesh (stand-in solver with the GeodesicSolver interface)."""
-
-    def __init__(self, vertices, faces):
-        e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
-        w = np.linalg.norm(vertices[e[:, 0]] - vertices[e[:, 1]], axis=1)
-        n = len(vertices)
-        self.graph = sp.csr_matrix((w, (e[:, 0], e[:, 1])), shape=(n, n))
-
-    def distances(self, sources):
-        return dijkstra(self.graph, directed=False, indices=np.asarray(sources))
-
-
 def test_ground_truth_distances_with_solver():
     class PathSolver:
         def distances(self, sources):
@@ -271,6 +256,7 @@ def test_ground_truth_distances_with_solver():
 
 @pytest.fixture(scope="module")
 def cat_pair(shared_data):
+    from unispec_torch.mesh.geodesics import GeodesicSolver, geodesic_diameter
     from unispec_torch.mesh.io import load_mesh
 
     cat0 = load_mesh(shared_data / "tosca" / "cat0.off")
@@ -278,12 +264,13 @@ def cat_pair(shared_data):
     sym = load_symmetry_map(shared_data / "tosca" / "cat.sym", cat1.num_vertices)
     gt = load_ground_truth("identity", cat0.num_vertices, cat1.num_vertices)
     samples = np.random.default_rng(0).choice(cat0.num_vertices, 60, replace=False)
-    solver = _EdgeDijkstra(cat1.vertices, cat1.faces)
+    solver = GeodesicSolver(cat1)  # heat method, the library's default engine
     dist, dist_sym = ground_truth_distances(solver, samples, gt, symmetry=sym)
-    diameter = float(solver.distances([int(np.argmax(dist[0]))]).max())
+    diameter = geodesic_diameter(solver)
     return cat0, cat1, sym, gt, samples, dist, dist_sym, diameter
 
 
+@pytest.mark.slow
 def test_tosca_cat_identity_and_flipped_maps(cat_pair):
     cat0, cat1, sym, gt, samples, dist, dist_sym, diameter = cat_pair
     assert sym.min() == 0 and sym.max() == cat1.num_vertices - 1
@@ -306,6 +293,7 @@ def test_tosca_cat_identity_and_flipped_maps(cat_pair):
     assert ratio == pytest.approx(diameter / sqrt_area)
 
 
+@pytest.mark.slow
 def test_tosca_cat_sampling_floor(cat_pair):
     cat0, cat1, sym, gt, samples, dist, dist_sym, diameter = cat_pair
     # the same samples on the target: the floor is exactly 0

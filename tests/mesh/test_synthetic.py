@@ -5,9 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import scipy.sparse as sp
-from scipy.sparse.csgraph import connected_components, dijkstra
+from scipy.sparse.csgraph import connected_components
 
 from unispec_torch.errors import ConfigError, UnispecError
+from unispec_torch.mesh.geodesics import GeodesicSolver
+from unispec_torch.mesh.io import TriMesh
 from unispec_torch.mesh.synthetic import (
     POSE_LIMITS,
     articulated_shape,
@@ -26,15 +28,6 @@ def _edges(faces: np.ndarray) -> np.ndarray:
     return np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
 
 
-def _edge_geodesics(vertices, faces, sources) -> np.ndarray:
-    """Dijkstra on the edge graph: enough to compare two poses of one connectivity."""
-    e = _edges(faces)
-    n = len(vertices)
-    lengths = np.linalg.norm(vertices[e[:, 0]] - vertices[e[:, 1]], axis=1)
-    graph = sp.csr_matrix((lengths, (e[:, 0], e[:, 1])), shape=(n, n))
-    return dijkstra(graph, directed=False, indices=sources)
-
-
 def _signed_volume(vertices, faces) -> float:
     a, b, c = (vertices[faces[:, k]] for k in range(3))
     return float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0)
@@ -42,6 +35,8 @@ def _signed_volume(vertices, faces) -> float:
 
 def test_size_and_dtypes(pair):
     source, target = pair
+    assert isinstance(source, TriMesh) and isinstance(target, TriMesh)
+    assert source.name == "synthetic-0-rest" and target.name == "synthetic-0-bent"
     assert 2000 <= source.num_vertices <= 4000
     assert source.vertices.dtype == np.float64 and source.vertices.shape == (3586, 3)
     assert source.faces.dtype == np.int64 and source.faces.shape == (7168, 3)
@@ -99,8 +94,8 @@ def test_near_isometric_between_poses():
     for seed in (0, 1):
         source, target = synthetic_pair(seed=seed)
         idx = rng.choice(source.num_vertices, 100, replace=False)
-        d_s = _edge_geodesics(source.vertices, source.faces, idx)
-        d_t = _edge_geodesics(target.vertices, target.faces, idx)
+        d_s = GeodesicSolver(source, method="dijkstra").distances(idx)
+        d_t = GeodesicSolver(target, method="dijkstra").distances(idx)
         diameter = d_s.max()
         change = np.abs(d_s[:, idx] - d_t[:, idx]) / diameter
         # measured: mean 0.009-0.011, max 0.035-0.062 over seeds 0-3

@@ -40,6 +40,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from unispec_torch.errors import ConfigError
+from unispec_torch.mesh.io import TriMesh
 
 __all__ = [
     "POSE_LIMITS",
@@ -385,7 +386,7 @@ def articulated_shape(
     variation: float = 0.1,
     asymmetry: float = 0.0,
     name: str | None = None,
-):
+) -> TriMesh:
     """The procedural four-legged shape in a pose, as a :class:`~unispec_torch.mesh.io.TriMesh`.
 
     Args:
@@ -431,30 +432,9 @@ def articulated_shape(
     return _make_mesh(vertices, template.faces.copy(), name or f"synthetic-{seed}")
 
 
-@dataclass
-class _PendingMesh:
-    """Stand-in until ``unispec_torch.mesh.io.TriMesh`` lands (same field names)."""
-
-    vertices: np.ndarray
-    faces: np.ndarray
-    name: str | None = None
-
-    @property
-    def num_vertices(self) -> int:
-        return len(self.vertices)
-
-    @property
-    def num_faces(self) -> int:
-        return len(self.faces)
-
-
-def _make_mesh(vertices: np.ndarray, faces: np.ndarray, name: str):
+def _make_mesh(vertices: np.ndarray, faces: np.ndarray, name: str) -> TriMesh:
     # The template is clean by construction (closed, manifold, outward; see the tests), so the
     # constructor is enough: load_mesh's validation would only cost time per pose.
-    try:
-        from unispec_torch.mesh.io import TriMesh
-    except ImportError:  # the geometry room is being written in parallel
-        return _PendingMesh(vertices, faces, name)
     return TriMesh(vertices, faces, name=name)
 
 
