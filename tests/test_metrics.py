@@ -12,6 +12,7 @@ from unispec_torch.errors import MeshError, MeshFileError, TensorError
 from unispec_torch.metrics import (
     auc,
     error_curve,
+    evaluate,
     geodesic_errors,
     ground_truth_distances,
     load_ground_truth,
@@ -306,3 +307,27 @@ def test_tosca_cat_sampling_floor(cat_pair):
     out = summarize(dist, other, diameter=diameter, target_samples=other)
     assert out["floor_ratio"] == pytest.approx(out["D_avg"] / out["floor_D_avg"])
     assert out["floor_ratio"] > 1.0
+
+
+def test_evaluate_on_the_synthetic_pair():
+    from unispec_torch.mesh.synthetic import symmetry_map, synthetic_pair
+
+    source, target = synthetic_pair(seed=0, resolution=1)
+    mirror = symmetry_map(resolution=1)
+    samples = np.arange(0, source.num_vertices, 9)
+    exact = evaluate(
+        target,
+        samples,
+        samples,
+        n_source=source.num_vertices,
+        symmetry=mirror,
+        target_samples=samples,
+    )
+    assert exact["D_avg"] == 0.0 and exact["flip_rate"] == 0.0 and exact["floor_D_avg"] == 0.0
+    assert exact["diameter"] > 3.0  # the animal is about 4.5 units from nose to tail tip
+    flipped = evaluate(
+        target, samples, mirror[samples], ground_truth=np.arange(len(mirror)), symmetry=mirror
+    )
+    assert flipped["flip_rate"] > 0.9 and flipped["D_avg_sym"] == 0.0 and flipped["D_avg"] > 0.05
+    with pytest.raises(MeshError, match="n_source"):
+        evaluate(target, samples, samples)

@@ -56,6 +56,7 @@ __all__ = [
     "summarize",
     "summarize_batch",
     "ground_truth_distances",
+    "evaluate",
     "load_symmetry_map",
     "load_ground_truth",
 ]
@@ -538,6 +539,80 @@ def ground_truth_distances(solver, source_samples, ground_truth, symmetry=None):
     if len(sym) != dist.shape[1]:
         raise MeshError(f"symmetry map has {len(sym)} entries, the target {dist.shape[1]} vertices")
     return dist, np.asarray(solver.distances(sym[true_vertices]), dtype=np.float64)
+
+
+def evaluate(
+    target,
+    source_samples,
+    predicted,
+    *,
+    ground_truth="identity",
+    n_source: int | None = None,
+    symmetry=None,
+    target_samples=None,
+    solver=None,
+    diameter: float | None = None,
+    thresholds=None,
+) -> dict[str, float]:
+    """One-call evaluation of a sparse map against ground truth: :func:`summarize` from meshes.
+
+    Args:
+        target: the target ``TriMesh``.
+        source_samples: int ``[n]`` source vertex indices.
+        predicted: int ``[n]`` matched target vertex per sample, ``-1`` = unmatched.
+        ground_truth: ``"identity"``, a map file, or int ``[N_s]`` (see :func:`load_ground_truth`).
+        n_source: source vertex count (needed unless the ground truth is an array).
+        symmetry: optional int64 ``[N_t]`` mirror map of the target (or a ``.sym`` path), for
+            the flip rate and the flips-allowed figures.
+        target_samples: optional int ``[m]`` for the sampling floor.
+        solver: a prebuilt target geodesic solver (default: ``GeodesicSolver(target)``, heat).
+        diameter: the target's diameter (default: :func:`geodesic_diameter` of the solver).
+
+    Returns:
+        the :func:`summarize` dict, plus ``time_eval_s``.
+
+    Example:
+        >>> from unispec_torch.mesh.synthetic import synthetic_pair
+        >>> import numpy as np
+        >>> source, target = synthetic_pair(0, resolution=1)
+        >>> samples = np.arange(0, source.num_vertices, 50)
+        >>> out = evaluate(target, samples, samples, n_source=source.num_vertices)
+        >>> out["D_avg"], out["matched_fraction"]
+        (0.0, 1.0)
+    """
+    import math
+    import time
+
+    from unispec_torch.mesh.geodesics import GeodesicSolver, geodesic_diameter
+
+    start = time.perf_counter()
+    if isinstance(ground_truth, (str, Path)):
+        if n_source is None:
+            raise MeshError("n_source is required when the ground truth is 'identity' or a file")
+        gt = load_ground_truth(ground_truth, n_source, target.num_vertices)
+    else:
+        gt = load_ground_truth(
+            np.asarray(ground_truth),
+            len(np.asarray(ground_truth)) if n_source is None else n_source,
+            target.num_vertices,
+        )
+    if isinstance(symmetry, (str, Path)):
+        symmetry = load_symmetry_map(symmetry, target.num_vertices)
+    solver = GeodesicSolver(target) if solver is None else solver
+    dist, dist_sym = ground_truth_distances(solver, source_samples, gt, symmetry=symmetry)
+    if diameter is None:
+        diameter = geodesic_diameter(solver)
+    out = summarize(
+        dist,
+        np.asarray(predicted),
+        diameter=float(diameter),
+        sqrt_area=math.sqrt(float(target.area)),
+        target_samples=target_samples,
+        dist_from_sym_gt=dist_sym,
+        thresholds=thresholds,
+    )
+    out["time_eval_s"] = time.perf_counter() - start
+    return out
 
 
 def _read_indices(path) -> np.ndarray:
