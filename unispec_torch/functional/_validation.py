@@ -140,6 +140,17 @@ def as_batch_scalar(
     return value
 
 
+def zero_padding(x: Tensor, mask: Tensor) -> Tensor:
+    """``x`` with the entries outside ``mask`` (broadcast from the left) set to exactly 0.
+
+    ``masked_fill`` rather than a product: padding may hold NaN or inf, and ``NaN * 0`` is
+    NaN. Every op applies this to its inputs so that padding can never leak into a result.
+    """
+    while mask.dim() < x.dim():
+        mask = mask.unsqueeze(-1)
+    return x.masked_fill(~mask, 0.0)
+
+
 def pair_mask(mask_x: Tensor, mask_y: Tensor) -> Tensor:
     """Outer product of two bool masks: ``[B, n] x [B, m] -> [B, n, m]``."""
     return mask_x.unsqueeze(-1) & mask_y.unsqueeze(-2)

@@ -22,6 +22,7 @@ from unispec_torch.functional._validation import (
     check_shape,
     masked_lower_median,
     pair_mask,
+    zero_padding,
 )
 
 
@@ -38,6 +39,8 @@ def pairwise_sq_distances(x: Tensor, y: Tensor, mask_x: Tensor, mask_y: Tensor) 
     ``|x|^2 + |y|^2 - 2 x.y`` expansion accurate in float32; the result is clamped at 0 and
     is 0 on padded entries.
     """
+    x = zero_padding(x, mask_x)
+    y = zero_padding(y, mask_y)
     mx = mask_x.unsqueeze(-1).to(x.dtype)
     my = mask_y.unsqueeze(-1).to(y.dtype)
     count = mx.sum(1, keepdim=True) + my.sum(1, keepdim=True)
@@ -58,7 +61,7 @@ def _check_pair(x: Tensor, y: Tensor, mask_x, mask_y, names=("x", "y")) -> tuple
     mask_y = check_mask(mask_y, f"mask_{names[1]}", B, y.shape[1], y.device)
     check_float(x, names[0], mask=mask_x.unsqueeze(-1))
     check_float(y, names[1], mask=mask_y.unsqueeze(-1))
-    return mask_x, mask_y
+    return zero_padding(x, mask_x), zero_padding(y, mask_y), mask_x, mask_y
 
 
 def median_nn_bandwidth(
@@ -87,7 +90,7 @@ def median_nn_bandwidth(
         >>> median_nn_bandwidth(torch.tensor([[[0.0], [1.0]]]), torch.tensor([[[0.1], [1.3]]]))
         tensor([0.1000])
     """
-    mask_x, mask_y = _check_pair(x, y, mask_x, mask_y)
+    x, y, mask_x, mask_y = _check_pair(x, y, mask_x, mask_y)
     d2 = pairwise_sq_distances(x, y, mask_x, mask_y)
     big = torch.finfo(d2.dtype).max
     valid = pair_mask(mask_x, mask_y)
@@ -139,7 +142,7 @@ def gaussian_affinity(
         >>> gaussian_affinity(torch.zeros(1, 2, 3), torch.zeros(1, 4, 3), 1.0).shape
         torch.Size([1, 2, 4])
     """
-    mask_x, mask_y = _check_pair(x, y, mask_x, mask_y)
+    x, y, mask_x, mask_y = _check_pair(x, y, mask_x, mask_y)
     B = x.shape[0]
     if sigma is None:
         sigma = median_nn_bandwidth(x, y, mask_x=mask_x, mask_y=mask_y)
@@ -334,6 +337,7 @@ def balance(
     B, n, m = R.shape
     mask_s = check_mask(mask_s, "mask_s", B, n, R.device)
     mask_t = check_mask(mask_t, "mask_t", B, m, R.device)
+    P, Q, R = zero_padding(P, mask_s), zero_padding(Q, mask_t), zero_padding(R, mask_s)
     spatial = (P * pair_mask(mask_s, mask_s)).sum((1, 2)) + (Q * pair_mask(mask_t, mask_t)).sum(
         (1, 2)
     )

@@ -44,7 +44,7 @@ def embedding_cost(
         tensor([[[1.7321],
                  [1.7321]]])
     """
-    mask_s, mask_t = _check_pair(U_s, U_t, mask_s, mask_t, names=("U_s", "U_t"))
+    U_s, U_t, mask_s, mask_t = _check_pair(U_s, U_t, mask_s, mask_t, names=("U_s", "U_t"))
     d2 = pairwise_sq_distances(U_s, U_t, mask_s, mask_t)
     eps = torch.finfo(d2.dtype).eps
     valid = pair_mask(mask_s, mask_t)
@@ -219,6 +219,7 @@ def sinkhorn(
     mask_t = check_mask(mask_t, "mask_t", B, m, cost.device)
     valid = pair_mask(mask_s, mask_t)
     check_float(cost, "cost", mask=valid)
+    cost = cost.masked_fill(~valid, 0.0)
     if temperature <= 0 or max_iter < 1:
         raise TensorError(f"need temperature > 0 and max_iter >= 1 (got {temperature}, {max_iter})")
     dtype, device = cost.dtype, cost.device

@@ -96,7 +96,7 @@ def unified_spectral_correspondence(
         >>> res.soft.shape, res.index.shape
         (torch.Size([1, 30, 30]), torch.Size([1, 30]))
     """
-    mask_s, mask_t = _check_pair(
+    features_s, features_t, mask_s, mask_t = _check_pair(
         features_s, features_t, mask_s, mask_t, names=("features_s", "features_t")
     )
     B, n, _ = features_s.shape

@@ -152,21 +152,27 @@ def unified_spectral_embedding(
         >>> U_s.shape, evals.shape
         (torch.Size([1, 6, 2]), torch.Size([1, 2]))
     """
-    check_float(P, "P", ndim=3)
-    check_float(Q, "Q", ndim=3)
-    check_float(R, "R", ndim=3)
+    check_float(P, "P", ndim=3, finite=False)
+    check_float(Q, "Q", ndim=3, finite=False)
+    check_float(R, "R", ndim=3, finite=False)
     check_same_device(("P", P), ("Q", Q), ("R", R))
     B, n, m = R.shape
     check_shape(P, "P", (B, n, n))
     check_shape(Q, "Q", (B, m, m))
     mask_s = check_mask(mask_s, "mask_s", B, n, R.device)
     mask_t = check_mask(mask_t, "mask_t", B, m, R.device)
+    check_float(P, "P", mask=pair_mask(mask_s, mask_s))
+    check_float(Q, "Q", mask=pair_mask(mask_t, mask_t))
+    check_float(R, "R", mask=pair_mask(mask_s, mask_t))
     if dim < 1:
         raise SolverError(f"dim must be >= 1, got {dim}")
     for name, x in (("P", P), ("Q", Q), ("R", R)):
         # tolerance: rounding (or a finite-difference probe) may push a 0 slightly below
         if bool((x < -1e-5 * x.detach().abs().amax().clamp_min(1.0)).any()):
             raise TensorError(f"{name} must be a non-negative affinity")
+    R = R.masked_fill(~pair_mask(mask_s, mask_t), 0.0)
+    P = P.masked_fill(~pair_mask(mask_s, mask_s), 0.0)
+    Q = Q.masked_fill(~pair_mask(mask_t, mask_t), 0.0)
     # eigh reads one triangle only; symmetrising makes the gradient the symmetric one
     P = 0.5 * (P + P.mT)
     Q = 0.5 * (Q + Q.mT)

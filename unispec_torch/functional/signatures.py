@@ -19,6 +19,7 @@ from unispec_torch.functional._validation import (
     check_mask,
     check_same_device,
     check_shape,
+    zero_padding,
 )
 
 _FOUR_LN10 = 4.0 * math.log(10.0)
@@ -27,17 +28,24 @@ _FOUR_LN10 = 4.0 * math.log(10.0)
 def _check_eigenpairs(
     evals: Tensor, evecs: Tensor, mask: Tensor | None, eval_mask: Tensor | None
 ) -> tuple[Tensor, Tensor]:
-    check_float(evals, "evals", ndim=2, mask=eval_mask)
-    check_float(evecs, "evecs", ndim=3)
+    check_float(evals, "evals", ndim=2, finite=False)
+    check_float(evecs, "evecs", ndim=3, finite=False)
     check_same_device(("evals", evals), ("evecs", evecs))
     B, K = evals.shape
     check_shape(evecs, "evecs", (B, None, K))
     mask = check_mask(mask, "mask", B, evecs.shape[1], evecs.device)
     eval_mask = check_mask(eval_mask, "eval_mask", B, K, evals.device)
+    check_float(evals, "evals", mask=eval_mask)
     check_float(evecs, "evecs", mask=mask.unsqueeze(-1) & eval_mask.unsqueeze(-2))
     if bool((evals.masked_fill(~eval_mask, 0.0) < -1e-6 * evals.abs().amax().clamp_min(1.0)).any()):
         raise TensorError("evals must be >= 0 (Laplacian eigenvalues); some are negative")
     return mask, eval_mask
+
+
+def _clean_eigenpairs(evals, evecs, mask, eval_mask) -> tuple[Tensor, Tensor]:
+    evals = evals.masked_fill(~eval_mask, 0.0)
+    evecs = evecs.masked_fill(~(mask.unsqueeze(-1) & eval_mask.unsqueeze(-2)), 0.0)
+    return evals, evecs
 
 
 def hks_times(
@@ -135,15 +143,15 @@ def heat_kernel_signature(
     """
     mask, eval_mask = _check_eigenpairs(evals, evecs, mask, eval_mask)
     times = _batch_times(times, evals, num_times, eval_mask)
+    evals, phi = _clean_eigenpairs(evals, evecs, mask, eval_mask)
     decay = torch.exp(-evals.unsqueeze(-1) * times.unsqueeze(-2))  # [B, K, T]
     decay = decay * eval_mask.unsqueeze(-1)
-    phi = evecs * (mask.unsqueeze(-1) & eval_mask.unsqueeze(-2))
     hks = torch.einsum("bnk,bkt->bnt", phi * phi, decay)
     if scaled:
         hks = hks / decay.sum(-2, keepdim=True)
     if log:
         hks = torch.log(hks.clamp_min(torch.finfo(hks.dtype).tiny))
-    return hks * mask.unsqueeze(-1)
+    return hks.masked_fill(~mask.unsqueeze(-1), 0.0)
 
 
 def heat_kernel_map(
@@ -183,7 +191,7 @@ def heat_kernel_map(
         raise TensorError(f"sources must be vertex indices in [0, {N})")
     if not bool(mask.gather(1, sources).all()):
         raise TensorError("sources point at padded (masked) vertices")
-    phi = evecs * (mask.unsqueeze(-1) & eval_mask.unsqueeze(-2))
+    evals, phi = _clean_eigenpairs(evals, evecs, mask, eval_mask)
     phi_src = phi.gather(1, sources.unsqueeze(-1).expand(-1, -1, K))  # [B, S, K]
     decay = torch.exp(-evals.unsqueeze(-1) * times.unsqueeze(-2)) * eval_mask.unsqueeze(-1)
     return torch.einsum("bnk,bsk,bkt->bnst", phi, phi_src, decay)
@@ -239,16 +247,18 @@ def signature_block_scale(
     shapes. Centring matters for the (log) HKS, whose common offset would otherwise dominate
     an RMS; it does not change any distance between signatures. A constant block gets 1.
     """
-    check_float(block_s, "block_s", ndim=3)
+    check_float(block_s, "block_s", ndim=3, finite=False)
     B, _, C = block_s.shape
     mask_s = check_mask(mask_s, "mask_s", B, block_s.shape[1], block_s.device)
+    check_float(block_s, "block_s", mask=mask_s.unsqueeze(-1))
     blocks, masks = [block_s], [mask_s]
     if block_t is not None:
-        check_float(block_t, "block_t", ndim=3)
+        check_float(block_t, "block_t", ndim=3, finite=False)
         check_shape(block_t, "block_t", (B, None, C))
         masks.append(check_mask(mask_t, "mask_t", B, block_t.shape[1], block_t.device))
+        check_float(block_t, "block_t", mask=masks[-1].unsqueeze(-1))
         blocks.append(block_t)
-    x = torch.cat(blocks, 1)
+    x = zero_padding(torch.cat(blocks, 1), torch.cat(masks, 1))
     m = torch.cat(masks, 1).unsqueeze(-1).to(x.dtype)
     count = m.sum(1)
     mean = (x * m).sum(1, keepdim=True) / count.unsqueeze(1)
@@ -284,12 +294,15 @@ def combine_signatures(
         >>> combine_signatures(torch.ones(1, 2, 3), torch.zeros(1, 2, 1), normalize=False).shape
         torch.Size([1, 2, 4])
     """
-    check_float(hks, "hks", ndim=3)
-    check_float(field, "field", ndim=3)
+    check_float(hks, "hks", ndim=3, finite=False)
+    check_float(field, "field", ndim=3, finite=False)
     check_same_device(("hks", hks), ("field", field))
     B, n, _ = hks.shape
     check_shape(field, "field", (B, n, None))
     mask = check_mask(mask, "mask", B, n, hks.device)
+    check_float(hks, "hks", mask=mask.unsqueeze(-1))
+    check_float(field, "field", mask=mask.unsqueeze(-1))
+    hks, field = zero_padding(hks, mask), zero_padding(field, mask)
     if isinstance(normalize, tuple):
         hks_scale = as_batch_scalar(normalize[0], "normalize[0]", B, hks)
         field_scale = as_batch_scalar(normalize[1], "normalize[1]", B, hks)

@@ -1,0 +1,67 @@
+"""Bad inputs raise TensorError (never NaN, a hang or a silent wrong answer)."""
+
+import pytest
+import torch
+
+from unispec_torch import functional as F
+from unispec_torch.errors import TensorError
+
+
+def test_rejects_wrong_dtype_shape_and_device_mix():
+    x = torch.rand(1, 4, 3)
+    with pytest.raises(TensorError, match="float32 or float64"):
+        F.gaussian_affinity(x.long(), x, 1.0)
+    with pytest.raises(TensorError, match="3 dims"):
+        F.gaussian_affinity(x[0], x, 1.0)
+    with pytest.raises(TensorError, match="shape"):
+        F.gaussian_affinity(x, torch.rand(1, 4, 2), 1.0)
+    with pytest.raises(TensorError, match="float64"):
+        F.gaussian_affinity(x, x.double(), 1.0)
+
+
+def test_rejects_bad_masks():
+    x = torch.rand(2, 4, 3)
+    with pytest.raises(TensorError, match="bool"):
+        F.gaussian_affinity(x, x, 1.0, mask_x=torch.ones(2, 4))
+    with pytest.raises(TensorError, match="shape"):
+        F.gaussian_affinity(x, x, 1.0, mask_x=torch.ones(2, 5, dtype=torch.bool))
+    empty = torch.ones(2, 4, dtype=torch.bool)
+    empty[1] = False
+    with pytest.raises(TensorError, match=r"batch item\(s\) \[1\]"):
+        F.sinkhorn(torch.rand(2, 4, 4), mask_s=empty)
+
+
+def test_rejects_nan_but_ignores_padding():
+    x = torch.rand(1, 4, 3)
+    x[0, 3, 0] = float("nan")
+    with pytest.raises(TensorError, match="1 NaN"):
+        F.gaussian_affinity(x, x, 1.0)
+    mask = torch.tensor([[True, True, True, False]])
+    out = F.gaussian_affinity(x, x, 1.0, mask_x=mask, mask_y=mask)  # NaN only in padding
+    assert torch.isfinite(out).all() and out[0, 3].abs().sum() == 0
+
+
+@pytest.mark.parametrize(
+    "call",
+    [
+        lambda: F.heat_kernel_signature(torch.rand(1, 3), torch.rand(1, 4, 2)),
+        lambda: F.hks_times(torch.zeros(1, 3)),
+        lambda: F.geodesic_field(-torch.ones(1, 2, 2), 1.0),
+        lambda: F.geodesic_field(torch.ones(1, 2, 2), 0.0),
+        lambda: F.spatial_affinity(torch.zeros(1, 3, 3), 0.1),
+        lambda: F.spatial_affinity(torch.rand(1, 3, 4), 0.1),
+        lambda: F.slh_orthogonalize(torch.full((1, 2, 2), float("inf"))),
+        lambda: F.unified_spectral_embedding(
+            -torch.ones(1, 3, 3), torch.ones(1, 3, 3), torch.ones(1, 3, 3)
+        ),
+        lambda: F.sinkhorn(torch.rand(1, 3, 3), temperature=0.0),
+        lambda: F.hard_assignment(torch.full((1, 2, 2), float("nan"))),
+        lambda: F.embedding_cost(torch.rand(1, 2, 3), torch.rand(2, 2, 3)),
+        lambda: F.heat_kernel_map(
+            torch.rand(1, 2), torch.rand(1, 3, 2), torch.tensor([[5]]), torch.ones(1)
+        ),
+    ],
+)
+def test_every_op_validates(call):
+    with pytest.raises(TensorError):
+        call()
