@@ -1,0 +1,514 @@
+"""Anchor correspondences: heat-kernel matching (Ovsjanikov et al. 2010) made orientation-aware.
+
+The paper (section 6.2) builds its geodesic field from "anchor correspondences" found by
+one-point isometric matching with the heat kernel (OMMG10). Purely intrinsic quantities
+(HKS, geodesic distances) cannot tell an intrinsically symmetric shape's left from its
+right, and on the TOSCA pairs a plain implementation put 15-50% of the samples on the mirror
+side (background notes sections 13 and 13.1). A mirror map reverses the surface
+orientation, so this module uses it:
+
+``orientation of a triple (a, b, c)``
+    ``s(a, b, c) = n_c . (g_a(c) x g_b(c))`` with ``g_a(c)`` the unit gradient of the
+    geodesic distance to sample ``a`` at sample ``c`` and ``n_c`` the unit vertex normal:
+    the signed sine of the angle from ``g_a`` to ``g_b`` around the normal. An isometry keeps
+    its sign, a mirror map flips it. It needs consistent face winding on each shape
+    (:func:`~unispec_torch.mesh.load_mesh` repairs it and reports the repair).
+
+The search (:func:`find_anchors`) works on the samples:
+
+1. candidate pairs ``(i, j)``: the first ``num_features`` source samples (farthest-point
+   order puts extremities first) with, for each, the ``num_candidates`` target samples of
+   most similar HKS;
+2. every triple of candidate pairs whose three geodesic distances agree within
+   ``tolerance * d_max`` **and** whose orientation agrees; the mirrored twin of a correct
+   triple fails the second test;
+3. each surviving triple induces a map (each source sample to the target sample with the
+   nearest geodesic field to the three anchors), scored by the geodesic distortion
+   ``mean |d_S(x, x') - d_T(T x, T x')|`` on the first ``num_score`` samples (OMMG10's
+   criterion);
+4. the best ``num_grow`` triples are grown: the induced map (a linear assignment on the
+   geodesic field of the current anchors) proposes more anchors, taken far from the current
+   ones, locally consistent, within ``grow_tolerance * d_max`` of every anchor distance and
+   orientation-consistent with the anchor pairs; anchors whose distances disagree with the
+   rest are pruned;
+5. the grown set whose map has the lowest global distortion wins: the largest set
+   consistent in geodesic distances and in orientation.
+
+Everything here is numpy on one pair (``[n, n]`` matrices, ``n`` about 200); distances are
+normalised by each shape's own ``d_max`` so nothing depends on units, vertex order or file
+names.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from unispec_torch.errors import ConfigError, TensorError
+
+__all__ = [
+    "OrientationFrames",
+    "AnchorResult",
+    "distance_gradients",
+    "triple_orientation",
+    "orientation_agreement",
+    "geodesic_field_assignment",
+    "map_distortion",
+    "find_anchors",
+]
+
+
+@dataclass
+class OrientationFrames:
+    """Per-sample orientation data of one shape.
+
+    Attributes:
+        gradients: float64 ``[n, n, 3]``: ``gradients[c, a]`` is the unit gradient of the
+            geodesic distance to sample ``a``, evaluated at sample ``c``.
+        normals: float64 ``[n, 3]`` unit vertex normals at the samples.
+    """
+
+    gradients: np.ndarray
+    normals: np.ndarray
+
+
+@dataclass
+class AnchorResult:
+    """Output of :func:`find_anchors`.
+
+    Attributes:
+        source: int64 ``[k]`` anchor sample indices on the source (rows of ``dist_s``).
+        target: int64 ``[k]`` the matching target sample indices.
+        sample_map: int64 ``[n]``: the map induced by the anchors (target sample per source
+            sample, a linear assignment on their geodesic field).
+        distortion: mean geodesic distortion of ``sample_map`` (in units of ``d_max``).
+        orientation: fraction of well-conditioned sample triples whose orientation
+            ``sample_map`` keeps (about 0.8-0.9 for a correct map, 0.1-0.2 for a mirror).
+        num_candidates: candidate pairs considered; num_triples: triples consistent in
+            distances; num_oriented: of those, consistent in orientation.
+        num_proposed: anchors proposed while growing the winning set; num_rejected: of
+            those, rejected (distortion or orientation) or pruned.
+    """
+
+    source: np.ndarray
+    target: np.ndarray
+    sample_map: np.ndarray
+    distortion: float
+    orientation: float
+    num_candidates: int = 0
+    num_triples: int = 0
+    num_oriented: int = 0
+    num_proposed: int = 0
+    num_rejected: int = 0
+    messages: list[str] = field(default_factory=list)
+
+    @property
+    def num_anchors(self) -> int:
+        return int(len(self.source))
+
+
+def distance_gradients(
+    vertices: np.ndarray, faces: np.ndarray, samples: np.ndarray, sample_distances: np.ndarray
+) -> OrientationFrames:
+    """Unit gradients of each sample's geodesic distance field, at every sample.
+
+    The gradient of a piecewise-linear field on a face is
+    ``sum_k f_k (n x e_k) / (2 A)`` (``e_k`` the edge opposite corner ``k``, counter-clockwise);
+    the gradient at a vertex is the area-weighted mean over its incident faces.
+
+    Args:
+        vertices: float64 ``[N, 3]``; faces: int64 ``[F, 3]`` consistently wound.
+        samples: int64 ``[n]`` vertex indices.
+        sample_distances: float64 ``[n, N]`` distances from each sample to every vertex.
+
+    Returns:
+        :class:`OrientationFrames` (``gradients [n, n, 3]``, ``normals [n, 3]``).
+
+    Example:
+        >>> import numpy as np
+        >>> V = np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0]]); F = np.array([[0, 1, 2]])
+        >>> D = np.linalg.norm(V[:, None] - V[None], axis=-1)
+        >>> distance_gradients(V, F, np.arange(3), D).gradients.shape
+        (3, 3, 3)
+    """
+    vertices = np.asarray(vertices, dtype=np.float64)
+    faces = np.asarray(faces, dtype=np.int64)
+    samples = np.asarray(samples, dtype=np.int64)
+    sample_distances = np.asarray(sample_distances, dtype=np.float64)
+    n = len(samples)
+    if sample_distances.shape != (n, len(vertices)):
+        raise TensorError(
+            f"sample_distances must be [{n}, {len(vertices)}], got {sample_distances.shape}"
+        )
+    position = np.full(len(vertices), -1, dtype=np.int64)
+    position[samples] = np.arange(n)
+    face_idx, corner = np.nonzero(position[faces] >= 0)  # faces incident to a sample
+    fv = faces[face_idx]
+    p0, p1, p2 = (vertices[fv[:, k]] for k in range(3))
+    cross = np.cross(p1 - p0, p2 - p0)
+    double_area = np.linalg.norm(cross, axis=1)
+    safe = np.maximum(double_area, 1e-300)
+    unit_normal = cross / safe[:, None]
+    # gradient of the hat function of corner k: (n x e_k) / (2A)
+    opposite = (p2 - p1, p0 - p2, p1 - p0)
+    hat = np.stack([np.cross(unit_normal, e) / safe[:, None] for e in opposite], 1)  # [E,3,3]
+    values = sample_distances[:, fv]  # [n(a), E, 3]
+    face_grad = np.einsum("aek,ekd->aed", values, hat)  # [n(a), E, 3]
+    rows = position[fv[np.arange(len(fv)), corner]]  # the sample each incidence belongs to
+    grad = np.zeros((n, n, 3))  # [c, a, 3]
+    np.add.at(
+        grad, rows, double_area[None, :, None].transpose(1, 0, 2) * face_grad.transpose(1, 0, 2)
+    )
+    normals = np.zeros((n, 3))
+    np.add.at(normals, rows, cross)
+    normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-300)
+    grad /= np.maximum(np.linalg.norm(grad, axis=2, keepdims=True), 1e-300)
+    return OrientationFrames(gradients=grad, normals=normals)
+
+
+def triple_orientation(frames: OrientationFrames, a, b, c) -> np.ndarray:
+    """Signed sine ``n_c . (g_a(c) x g_b(c))`` for index arrays ``a, b, c`` (same length).
+
+    Positive and negative mean the two orientations; values near 0 are ill-conditioned
+    (``c`` near the geodesic through ``a`` and ``b``).
+    """
+    a, b, c = (np.asarray(x, dtype=np.int64) for x in (a, b, c))
+    g = frames.gradients
+    return np.einsum("ij,ij->i", frames.normals[c], np.cross(g[c, a], g[c, b]))
+
+
+def _weighted_agreement(frames_s, frames_t, a, b, c, A, B, C) -> tuple[float, float]:
+    s1 = triple_orientation(frames_s, a, b, c)
+    s2 = triple_orientation(frames_t, A, B, C)
+    w = np.abs(s1) * np.abs(s2)
+    return float(np.sum(w * (np.sign(s1) == np.sign(s2)))), float(w.sum())
+
+
+def orientation_agreement(
+    frames_s: OrientationFrames,
+    frames_t: OrientationFrames,
+    sample_map: np.ndarray,
+    dist_s: np.ndarray,
+    *,
+    num_triples: int = 3000,
+    min_sine: float = 0.3,
+    min_distance: float = 0.05,
+    seed: int = 0,
+) -> float:
+    """Fraction of random well-conditioned sample triples whose orientation a map keeps.
+
+    Args:
+        frames_s, frames_t: :func:`distance_gradients` of both shapes.
+        sample_map: int64 ``[n]`` target sample per source sample (-1 = unmatched, skipped).
+        dist_s: ``[n, n]`` source sample distances normalised by ``d_max`` (triples with the
+            corner closer than ``min_distance`` to ``a`` or ``b`` are skipped: noisy gradients).
+
+    Returns:
+        Agreement in ``[0, 1]`` (nan when no triple qualifies).
+    """
+    sample_map = np.asarray(sample_map, dtype=np.int64)
+    valid = np.nonzero(sample_map >= 0)[0]
+    if len(valid) < 3:
+        return float("nan")
+    rng = np.random.default_rng(seed)
+    tri = valid[rng.integers(0, len(valid), size=(num_triples, 3))]
+    a, b, c = tri.T
+    keep = (a != b) & (b != c) & (a != c)
+    keep &= (dist_s[a, c] > min_distance) & (dist_s[b, c] > min_distance)
+    a, b, c = a[keep], b[keep], c[keep]
+    s1 = triple_orientation(frames_s, a, b, c)
+    s2 = triple_orientation(frames_t, sample_map[a], sample_map[b], sample_map[c])
+    good = (np.abs(s1) > min_sine) & (np.abs(s2) > min_sine)
+    if not good.any():
+        return float("nan")
+    return float(np.mean(np.sign(s1[good]) == np.sign(s2[good])))
+
+
+def geodesic_field_assignment(
+    dist_s: np.ndarray, dist_t: np.ndarray, source: np.ndarray, target: np.ndarray
+) -> np.ndarray:
+    """Linear assignment of samples on their geodesic field to the anchors.
+
+    ``C_ij = || d_S(i, kappa^S) - d_T(j, kappa^T) ||_2``; returns int64 ``[n]`` target sample
+    per source sample (-1 where ``n > m`` leaves a sample out).
+    """
+    fs = dist_s[:, source]
+    ft = dist_t[:, target]
+    cost = np.sqrt(
+        np.maximum((fs**2).sum(1)[:, None] + (ft**2).sum(1)[None, :] - 2.0 * fs @ ft.T, 0.0)
+    )
+    rows, cols = linear_sum_assignment(cost)
+    out = np.full(len(dist_s), -1, dtype=np.int64)
+    out[rows] = cols
+    return out
+
+
+def map_distortion(dist_s: np.ndarray, dist_t: np.ndarray, sample_map: np.ndarray) -> float:
+    """``mean_{x, x'} |d_S(x, x') - d_T(T x, T x')|`` over the matched samples."""
+    ok = np.nonzero(sample_map >= 0)[0]
+    mapped = sample_map[ok]
+    return float(np.abs(dist_s[np.ix_(ok, ok)] - dist_t[np.ix_(mapped, mapped)]).mean())
+
+
+def _local_consistency(dist_s, dist_t, sample_map) -> np.ndarray:
+    """Per source sample: median |d_S(i, x) - d_T(T i, T x)| over the other samples."""
+    ok = sample_map >= 0
+    mapped = np.where(ok, sample_map, 0)
+    diff = np.abs(dist_s - dist_t[np.ix_(mapped, mapped)])
+    diff[:, ~ok] = np.nan
+    out = np.nanmedian(diff, 1)
+    out[~ok] = np.inf
+    return out
+
+
+def _candidate_triples(dist_s, dist_t, frames_s, frames_t, ci, cj, tolerance):
+    consistent = np.abs(dist_s[np.ix_(ci, ci)] - dist_t[np.ix_(cj, cj)]) < tolerance
+    consistent &= (ci[:, None] != ci[None, :]) & (cj[:, None] != cj[None, :])
+    upper = np.triu(consistent, 1)
+    x, y, z = np.nonzero(upper[:, :, None] & upper[None, :, :] & upper[:, None, :])
+    num_triples = len(x)
+    if frames_s is None:
+        return x, y, z, num_triples
+    a, b, c = ci[x], ci[y], ci[z]
+    A, B, C = cj[x], cj[y], cj[z]
+    total = agree = best = 0.0
+    # orientation at each corner of the triple, weighted by how well-conditioned it is
+    for (p, q, r), (P, Q, R) in (
+        ((b, c, a), (B, C, A)),
+        ((c, a, b), (C, A, B)),
+        ((a, b, c), (A, B, C)),
+    ):
+        s1 = triple_orientation(frames_s, p, q, r)
+        s2 = triple_orientation(frames_t, P, Q, R)
+        w = np.abs(s1) * np.abs(s2)
+        total = total + w
+        agree = agree + w * (np.sign(s1) == np.sign(s2))
+        best = np.maximum(best, w)
+    oriented = (agree > 0.5 * total) & (best > 0.1)
+    return x[oriented], y[oriented], z[oriented], num_triples
+
+
+def _score_triples(dist_s, dist_t, ci, cj, x, y, z, num_score, chunk=256):
+    sub = np.arange(min(num_score, len(dist_s)))
+    d_sub = dist_s[np.ix_(sub, sub)]
+    scores = np.empty(len(x))
+    for s in range(0, len(x), chunk):
+        sl = slice(s, s + chunk)
+        fs = np.stack([dist_s[sub][:, ci[v[sl]]] for v in (x, y, z)], -1).transpose(1, 0, 2)
+        ft = np.stack([dist_t[:, cj[v[sl]]] for v in (x, y, z)], -1).transpose(1, 0, 2)
+        d2 = (
+            (fs**2).sum(-1)[:, :, None]
+            + (ft**2).sum(-1)[:, None, :]
+            - 2.0 * fs @ ft.transpose(0, 2, 1)
+        )
+        mapped = d2.argmin(2)  # [chunk, s]
+        scores[sl] = np.abs(d_sub[None] - dist_t[mapped[:, :, None], mapped[:, None, :]]).mean(
+            (1, 2)
+        )
+    return scores
+
+
+def _grow(
+    dist_s,
+    dist_t,
+    frames_s,
+    frames_t,
+    source,
+    target,
+    *,
+    max_anchors,
+    grow_tolerance,
+    separation,
+    iterations=3,
+):
+    source, target = list(source), list(target)
+    proposed = rejected = 0
+    for _ in range(iterations):
+        sample_map = geodesic_field_assignment(dist_s, dist_t, np.array(source), np.array(target))
+        consistency = _local_consistency(dist_s, dist_t, sample_map)
+        threshold = np.quantile(consistency[np.isfinite(consistency)], 0.5)
+        tried = np.zeros(len(dist_s), dtype=bool)
+        while len(source) < max_anchors:
+            spread = dist_s[:, source].min(1)
+            ok = (consistency <= threshold) & (spread > separation) & ~tried
+            ok &= (sample_map >= 0) & ~np.isin(sample_map, target)
+            if not ok.any():
+                break
+            i = int(np.argmax(np.where(ok, spread, -1.0)))  # farthest from the current anchors
+            j = int(sample_map[i])
+            tried[i] = True
+            proposed += 1
+            if np.abs(dist_s[i, source] - dist_t[j, target]).max() > grow_tolerance:
+                rejected += 1
+                continue
+            if frames_s is None:  # intrinsic-only ablation
+                source.append(i)
+                target.append(j)
+                continue
+            pa, pb = np.triu_indices(len(source), 1)
+            src, dst = np.array(source), np.array(target)
+            ii, jj = np.full(len(pa), i), np.full(len(pa), j)
+            ag1, tot1 = _weighted_agreement(
+                frames_s, frames_t, src[pa], src[pb], ii, dst[pa], dst[pb], jj
+            )
+            ag2, tot2 = _weighted_agreement(
+                frames_s, frames_t, src[pa], ii, src[pb], dst[pa], jj, dst[pb]
+            )
+            if tot1 + tot2 == 0 or ag1 + ag2 < 0.8 * (tot1 + tot2):
+                rejected += 1
+                continue
+            source.append(i)
+            target.append(j)
+    source, target = np.array(source), np.array(target)
+    # prune anchors whose distances to the others disagree most
+    while len(source) > 3:
+        err = np.abs(dist_s[np.ix_(source, source)] - dist_t[np.ix_(target, target)]).mean(1)
+        worst = int(np.argmax(err))
+        if err[worst] < grow_tolerance / 2:
+            break
+        source, target = np.delete(source, worst), np.delete(target, worst)
+        rejected += 1
+    return source, target, proposed, rejected
+
+
+def find_anchors(
+    dist_s: np.ndarray,
+    dist_t: np.ndarray,
+    hks_s: np.ndarray,
+    hks_t: np.ndarray,
+    frames_s: OrientationFrames,
+    frames_t: OrientationFrames,
+    *,
+    num_features: int = 12,
+    num_candidates: int = 6,
+    tolerance: float = 0.08,
+    max_anchors: int = 16,
+    num_score: int = 64,
+    num_grow: int = 8,
+    separation: float = 0.1,
+    grow_tolerance: float = 0.05,
+    use_orientation: bool = True,
+) -> AnchorResult:
+    """Orientation-consistent anchor correspondences between two sample sets.
+
+    Args:
+        dist_s: float ``[n, n]`` source sample geodesic distances divided by its ``d_max``
+            (samples in farthest-point order: the first ones are used as features).
+        dist_t: float ``[m, m]`` the same on the target.
+        hks_s: ``[n, T]``; hks_t: ``[m, T]`` signatures on a common scale (e.g. scaled log
+            HKS, block-normalised over both shapes).
+        frames_s, frames_t: :func:`distance_gradients` of both shapes.
+        num_features: source samples tried as the first anchors.
+        num_candidates: target candidates per feature (nearest in HKS).
+        tolerance: distance agreement of a candidate triple (units of ``d_max``).
+        max_anchors: anchors to grow to.
+        num_score: samples used to score the induced map of each triple.
+        num_grow: best triples grown to full anchor sets.
+        separation: minimum distance of a new anchor to the existing ones.
+        grow_tolerance: maximum distance disagreement of a new anchor with every anchor.
+        use_orientation: ``False`` drops every orientation test (the intrinsic-only
+            baseline, for ablations).
+
+    Returns:
+        :class:`AnchorResult`.
+
+    Raises:
+        TensorError: inconsistent shapes. ConfigError: bad counts.
+
+    Example:
+        >>> import numpy as np
+        >>> rng = np.random.default_rng(0); P = rng.normal(size=(40, 3))
+        >>> P[:, 0] *= 3; P[:, 1] *= 2  # an asymmetric point cloud, matched to itself
+        >>> D = np.linalg.norm(P[:, None] - P[None], axis=-1); D /= D.max()
+        >>> G = np.zeros((40, 40, 3)); G[..., 0] = 1.0
+        >>> fr = OrientationFrames(G, np.tile([0., 0, 1], (40, 1)))
+        >>> h = np.sort(D, 1)[:, 1:6]
+        >>> res = find_anchors(D, D, h, h, fr, fr, use_orientation=False)
+        >>> bool((res.source == res.target).all())
+        True
+    """
+    dist_s = np.asarray(dist_s, dtype=np.float64)
+    dist_t = np.asarray(dist_t, dtype=np.float64)
+    n, m = len(dist_s), len(dist_t)
+    if dist_s.shape != (n, n) or dist_t.shape != (m, m):
+        raise TensorError(f"dist_s / dist_t must be square, got {dist_s.shape}, {dist_t.shape}")
+    if hks_s.shape[0] != n or hks_t.shape[0] != m or hks_s.shape[1] != hks_t.shape[1]:
+        raise TensorError(
+            f"hks_s [{n}, T] / hks_t [{m}, T] expected, got {hks_s.shape}, {hks_t.shape}"
+        )
+    if min(n, m) < 3:
+        raise ConfigError(f"anchors need at least 3 samples per shape, got {n} and {m}")
+    if num_features < 3 or num_candidates < 1 or max_anchors < 3:
+        raise ConfigError(
+            f"num_features >= 3, num_candidates >= 1, max_anchors >= 3 required, got "
+            f"{num_features}, {num_candidates}, {max_anchors}"
+        )
+    features = np.arange(min(num_features, n))
+    hks_dist = ((hks_s[features, None, :] - hks_t[None, :, :]) ** 2).sum(-1)
+    near = np.argsort(hks_dist, 1)[:, : min(num_candidates, m)]
+    ci = np.repeat(features, near.shape[1])
+    cj = near.reshape(-1)
+    x, y, z, num_triples = _candidate_triples(
+        dist_s, dist_t, frames_s if use_orientation else None, frames_t, ci, cj, tolerance
+    )
+    messages = []
+    if len(x) == 0:
+        # nothing consistent: fall back to the single best HKS pairs (reported)
+        messages.append("no consistent anchor triple; using HKS nearest neighbours")
+        source = features[:3]
+        target = near[:3, 0]
+        sample_map = geodesic_field_assignment(dist_s, dist_t, source, target)
+        return AnchorResult(
+            source,
+            target,
+            sample_map,
+            map_distortion(dist_s, dist_t, sample_map),
+            orientation_agreement(frames_s, frames_t, sample_map, dist_s),
+            len(ci),
+            num_triples,
+            0,
+            0,
+            0,
+            messages,
+        )
+    scores = _score_triples(dist_s, dist_t, ci, cj, x, y, z, num_score)
+    best = None
+    grow_frames = (frames_s, frames_t) if use_orientation else (None, None)
+    for o in np.argsort(scores)[:num_grow]:
+        seed_s = ci[[x[o], y[o], z[o]]]
+        seed_t = cj[[x[o], y[o], z[o]]]
+        src, dst, proposed, rejected = _grow(
+            dist_s,
+            dist_t,
+            *grow_frames,
+            seed_s,
+            seed_t,
+            max_anchors=max_anchors,
+            grow_tolerance=grow_tolerance,
+            separation=separation,
+        )
+        sample_map = geodesic_field_assignment(dist_s, dist_t, src, dst)
+        distortion = map_distortion(dist_s, dist_t, sample_map)
+        # a grown set that reverses most triples is a mirror map: rank it after every other
+        mirrored = use_orientation and (
+            orientation_agreement(frames_s, frames_t, sample_map, dist_s, num_triples=1000) < 0.5
+        )
+        key = (bool(mirrored), distortion)
+        if best is None or key < best[0]:
+            best = (key, src, dst, sample_map, proposed, rejected)
+    (_, distortion), src, dst, sample_map, proposed, rejected = best
+    return AnchorResult(
+        source=src.astype(np.int64),
+        target=dst.astype(np.int64),
+        sample_map=sample_map,
+        distortion=distortion,
+        orientation=orientation_agreement(frames_s, frames_t, sample_map, dist_s),
+        num_candidates=len(ci),
+        num_triples=num_triples,
+        num_oriented=len(x),
+        num_proposed=proposed,
+        num_rejected=rejected,
+        messages=messages,
+    )

@@ -1,0 +1,206 @@
+"""Command line: ``python -m unispec_torch match SOURCE TARGET ...`` and ``... demo``.
+
+``match`` writes an ``.npz`` with ``source_samples`` (int64 ``[n]``), ``target_samples``
+(int64 ``[m]``), ``matches`` (int64 ``[n]``, target vertex per source sample, -1 unmatched),
+``soft`` (float32 ``[n, m]``), ``hard`` (int64 ``[n]`` target sample per source sample),
+``anchors`` (int64 ``[k, 2]`` source / target vertices) and, with ``--dense``, ``dense``
+(int64 ``[N_s]``). It prints a short summary, with errors when ground truth is given.
+
+Exit codes: 0 success, 2 bad input (the message goes to stderr), 1 unexpected failure.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from unispec_torch.errors import UnispecError
+
+__all__ = ["main", "build_parser"]
+
+
+class _ArgumentError(UnispecError):
+    pass
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # argparse exits 2 itself; keep one path for messages
+        raise _ArgumentError(f"{self.prog}: {message}")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="python -m unispec_torch", description=__doc__.split("\n")[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    m = sub.add_parser("match", help="match two mesh files")
+    m.add_argument("source", help="source mesh (OFF/OBJ/PLY/STL)")
+    m.add_argument("target", help="target mesh")
+    m.add_argument("--num-samples", type=int, default=200)
+    m.add_argument("--seed", type=int, default=0)
+    m.add_argument("--output", "-o", required=True, help="output .npz")
+    m.add_argument("--preset", default="default", choices=["default", "paper"])
+    m.add_argument("--device", default="cpu")
+    m.add_argument("--threads", type=int, default=None, help="torch threads")
+    m.add_argument(
+        "--ground-truth",
+        default=None,
+        help="'identity' or a file with the target vertex of every source vertex",
+    )
+    m.add_argument(
+        "--symmetry",
+        default=None,
+        help="file with the mirror vertex of every *target* vertex (e.g. TOSCA .sym)",
+    )
+    m.add_argument("--plot", default=None, help="picture of the matches (+ *_curves.png)")
+    m.add_argument("--dense", action="store_true", help="also write a dense vertex map")
+    d = sub.add_parser("demo", help="match the embedded synthetic pair and draw it")
+    d.add_argument("--output", "-o", default="unispec_demo", help="output folder")
+    d.add_argument("--num-samples", type=int, default=120)
+    d.add_argument("--seed", type=int, default=0)
+    d.add_argument("--preset", default="default", choices=["default", "paper"])
+    return parser
+
+
+def _print_errors(summary: dict, label: str = "") -> None:
+    def f(key):
+        value = summary.get(key, float("nan"))
+        return f"{value:.4f}"
+
+    print(
+        f"{label}D_avg {f('D_avg')}  D_max {f('D_max')} (/diameter)  "
+        f"D_avg {f('D_avg_sqrt_area')} (/sqrt(area))  matched {f('matched_fraction')}  "
+        f"floor {f('floor_D_avg')}/{f('floor_D_max')}  flip rate {f('flip_rate')}"
+    )
+
+
+def _plot(result, path: str, summary: dict | None, title: str) -> list[str]:
+    from unispec_torch.viz import plot_correspondence, plot_error_curves
+
+    written = [
+        str(
+            plot_correspondence(
+                result.source_mesh,
+                result.target_mesh,
+                result.source_samples,
+                result.matches,
+                path,
+                title=title,
+            )
+        )
+    ]
+    if summary is not None and "curves" in summary:
+        curve_path = str(Path(path).with_name(Path(path).stem + "_curves.png"))
+        plot_error_curves(
+            summary["curves"], curve_path, title=title, xlabel="geodesic error / diameter"
+        )
+        written.append(curve_path)
+    return written
+
+
+def _run_match(args) -> int:
+    from unispec_torch.matcher import ShapeMatcher
+    from unispec_torch.mesh import load_mesh
+    from unispec_torch.pairs import evaluate_match, ground_truth_on_meshes
+
+    for path in (args.source, args.target):
+        if not Path(path).is_file():
+            raise _ArgumentError(f"mesh file not found: {path}")
+    if args.num_samples < 3:
+        raise _ArgumentError(f"--num-samples must be >= 3, got {args.num_samples}")
+    out = Path(args.output)
+    if out.suffix != ".npz":
+        raise _ArgumentError(f"--output must end in .npz, got {args.output}")
+    source = load_mesh(args.source)
+    target = load_mesh(args.target)
+    for mesh in (source, target):
+        if mesh.report.repaired or mesh.report.flipped_faces:
+            print(f"{mesh.name}: {mesh.report.summary()}")
+    gt = sym = None
+    if args.ground_truth is not None:
+        gt, sym = ground_truth_on_meshes(source, target, args.ground_truth, args.symmetry)
+    elif args.symmetry is not None:
+        raise _ArgumentError("--symmetry needs --ground-truth")
+    matcher = ShapeMatcher(
+        args.preset,
+        num_samples=args.num_samples,
+        seed=args.seed,
+        device=args.device,
+        num_threads=args.threads,
+    )
+    result = matcher.match(source, target)
+    arrays = {
+        "source_samples": result.source_samples.astype(np.int64),
+        "target_samples": result.target_samples.astype(np.int64),
+        "matches": result.matches.astype(np.int64),
+        "soft": result.soft.astype(np.float32),
+        "hard": result.hard.astype(np.int64),
+        "anchors": result.anchor_vertices.astype(np.int64),
+    }
+    if args.dense:
+        try:
+            from unispec_torch.dense import dense_from_match
+        except ImportError as exc:
+            raise _ArgumentError(f"--dense is unavailable: {exc}") from exc
+        arrays["dense"] = np.asarray(dense_from_match(result), dtype=np.int64)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    np.savez(out, **arrays)
+    print(result.summary())
+    times = ", ".join(f"{k} {v:.2f}" for k, v in result.timings.items())
+    print(f"timings (s): {times}")
+    summary = None
+    if gt is not None:
+        summary = evaluate_match(result, gt, sym)
+        _print_errors(summary)
+    if args.plot:
+        for path in _plot(result, args.plot, summary, f"{source.name} -> {target.name}"):
+            print(f"wrote {path}")
+    print(f"wrote {out}")
+    return 0
+
+
+def _run_demo(args) -> int:
+    from unispec_torch.matcher import ShapeMatcher
+    from unispec_torch.mesh.synthetic import symmetry_map, synthetic_pair
+    from unispec_torch.pairs import evaluate_match
+
+    folder = Path(args.output)
+    folder.mkdir(parents=True, exist_ok=True)
+    source, target = synthetic_pair(seed=args.seed)
+    result = ShapeMatcher(args.preset, num_samples=args.num_samples).match(source, target)
+    gt = np.arange(source.num_vertices, dtype=np.int64)
+    summary = evaluate_match(result, gt, symmetry_map())
+    print(result.summary())
+    _print_errors(summary, "synthetic pair: ")
+    np.savez(
+        folder / "demo.npz",
+        source_samples=result.source_samples,
+        target_samples=result.target_samples,
+        matches=result.matches,
+        soft=result.soft.astype(np.float32),
+    )
+    for path in _plot(result, str(folder / "demo.png"), summary, "synthetic pair"):
+        print(f"wrote {path}")
+    return 0
+
+
+def main(argv=None) -> int:
+    """Entry point; returns the exit code (0 ok, 2 bad input, 1 unexpected error)."""
+    try:
+        args = build_parser().parse_args(argv)
+    except _ArgumentError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except SystemExit as exc:  # --help
+        return int(exc.code or 0)
+    try:
+        if args.command == "match":
+            return _run_match(args)
+        return _run_demo(args)
+    except UnispecError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"error: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return 2

@@ -1,0 +1,775 @@
+"""End-to-end matcher: two meshes in, sparse correspondences out (paper sections 3-6).
+
+Pipeline of :meth:`ShapeMatcher.match` (per-stage wall times in ``MatchResult.timings``):
+
+1. ``load``: :func:`~unispec_torch.mesh.load_mesh` (validation, winding repair per component;
+   the repair is in ``MatchResult.source_mesh.report``).
+2. ``operators``: Laplacian and ``num_eigenpairs`` eigenpairs
+   (:func:`~unispec_torch.mesh.compute_operators`).
+3. ``sampling``: ``num_samples`` geodesic farthest-point samples started at an extremity, with
+   their distance fields ``[n, N]`` (heat method; one prefactored solver per mesh).
+4. ``signatures``: scaled log-HKS at the samples and the orientation frames
+   (:func:`~unispec_torch.anchors.distance_gradients`).
+5. ``anchors``: orientation-consistent heat-kernel anchors
+   (:func:`~unispec_torch.anchors.find_anchors`).
+6. ``correspondence``: geodesic field (eq. 6), combined signature, SLH, spatial affinities,
+   unified embedding, Sinkhorn (soft) and linear assignment (hard), on one padded batch
+   (:func:`~unispec_torch.functional.unified_spectral_correspondence`).
+7. ``refinement``: each match moved to the target *vertex* within ``refine_radius`` sample
+   spacings that best agrees with the geodesic distances to the other matches
+   (:func:`refine_matches`), then matches that disagree with their neighbours are re-assigned
+   by a global search or dropped (``-1``; :func:`reject_outliers`).
+
+Presets (:data:`PRESETS`):
+
+- ``paper``: the paper's constants literally: ``w_S = 0.005``, ``sigma = 0.005``,
+  ``lambda = 1``, no degree balancing, no vertex refinement, no outlier control.
+- ``default``: constants chosen by measurement on the shared TOSCA pairs (cat0->cat1,
+  michael1->michael2, both also against a decimated, vertex-shuffled target), see the sweep
+  table in ``/work/notes/issue-4.md`` and :data:`DEFAULT_EVIDENCE`.
+
+Nothing relies on vertex order or names: the samples, anchors and the evaluation are
+computed on each mesh independently.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+from scipy.optimize import linear_sum_assignment
+
+from unispec_torch.anchors import (
+    AnchorResult,
+    OrientationFrames,
+    distance_gradients,
+    find_anchors,
+    orientation_agreement,
+)
+from unispec_torch.errors import ConfigError, TensorError, UnispecError
+
+__all__ = [
+    "MatcherConfig",
+    "PRESETS",
+    "DEFAULT_EVIDENCE",
+    "PreparedShape",
+    "MatchResult",
+    "ShapeMatcher",
+    "refine_matches",
+    "reject_outliers",
+]
+
+
+@dataclass(frozen=True)
+class MatcherConfig:
+    """Every constant of the pipeline (frozen; build variants with ``dataclasses.replace``).
+
+    Sampling / operators: ``num_samples`` (n per shape), ``num_eigenpairs``,
+    ``hks_num_times``, ``sampling`` (``"fps"`` or ``"importance"``), ``seed``.
+
+    Layers: ``spatial_weight`` (``w_S``: ``sigma_S = w_S d_max``), ``sigma`` (signature kernel
+    width; None = median nearest-neighbour heuristic), ``signature_weight`` (``lambda`` of
+    eq. 6, applied after block normalisation when ``normalize_signatures``), ``dim``
+    (embedding dimension), ``orthogonalize`` (SLH), ``balance`` (degree balancing of R
+    against P and Q), ``temperature`` (Sinkhorn), ``assignment`` (``"embedding"`` = the paper;
+    ``"signatures"`` = assignment on the combined signature distance; ``"slh"`` = on the
+    SLH affinity only: ablations).
+
+    Anchors: ``anchor_features``, ``anchor_candidates``, ``anchor_tolerance``,
+    ``max_anchors``, ``use_orientation`` (see :func:`~unispec_torch.anchors.find_anchors`).
+
+    Refinement / outliers: ``refine`` (vertex-level), ``refine_passes``, ``refine_radius`` (in
+    sample spacings), ``refine_scale`` (locality of the reference weights, units of
+    ``d_max``), ``outliers`` (detect / re-assign / drop), ``outlier_factor`` (a match is an
+    outlier when its consistency cost exceeds ``outlier_factor`` times the median cost),
+    ``min_matched_fraction`` (never drop more).
+
+    Execution: ``device``, ``dtype`` (``"float64"`` or ``"float32"``), ``num_threads``
+    (torch intra-op threads; None = leave as is).
+    """
+
+    num_samples: int = 200
+    num_eigenpairs: int = 100
+    hks_num_times: int = 16
+    sampling: str = "fps"
+    seed: int = 0
+    spatial_weight: float = 0.05
+    sigma: float | None = None
+    signature_weight: float = 3.0
+    normalize_signatures: bool = True
+    dim: int = 10
+    orthogonalize: bool = True
+    balance: bool = True
+    temperature: float = 0.05
+    assignment: str = "embedding"
+    anchor_features: int = 12
+    anchor_candidates: int = 6
+    anchor_tolerance: float = 0.08
+    max_anchors: int = 16
+    use_orientation: bool = True
+    refine: bool = True
+    refine_passes: int = 2
+    refine_radius: float = 2.0
+    refine_scale: float = 0.15
+    outliers: bool = True
+    outlier_factor: float = 3.0
+    min_matched_fraction: float = 0.9
+    device: str = "cpu"
+    dtype: str = "float64"
+    num_threads: int | None = None
+
+    def __post_init__(self):
+        if self.num_samples < 3:
+            raise ConfigError(f"num_samples must be >= 3, got {self.num_samples}")
+        if self.num_eigenpairs < 2:
+            raise ConfigError(f"num_eigenpairs must be >= 2, got {self.num_eigenpairs}")
+        if self.sampling not in ("fps", "importance"):
+            raise ConfigError(f"sampling must be 'fps' or 'importance', got {self.sampling!r}")
+        if self.assignment not in ("embedding", "signatures", "slh"):
+            raise ConfigError(
+                f"assignment must be 'embedding', 'signatures' or 'slh', got {self.assignment!r}"
+            )
+        if self.dtype not in ("float32", "float64"):
+            raise ConfigError(f"dtype must be 'float32' or 'float64', got {self.dtype!r}")
+        if not 0.0 <= self.min_matched_fraction <= 1.0:
+            raise ConfigError(
+                f"min_matched_fraction must be in [0, 1], got {self.min_matched_fraction}"
+            )
+        for name in (
+            "spatial_weight",
+            "signature_weight",
+            "temperature",
+            "refine_radius",
+            "refine_scale",
+            "outlier_factor",
+            "anchor_tolerance",
+        ):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value > 0):
+                raise ConfigError(f"{name} must be a positive number, got {value!r}")
+        if self.sigma is not None and not (np.isfinite(self.sigma) and self.sigma > 0):
+            raise ConfigError(f"sigma must be None or a positive number, got {self.sigma!r}")
+
+
+PRESETS: dict[str, dict] = {
+    # the paper's constants, literally (section 6): w_S = 0.005, sigma = 0.005, lambda = 1
+    "paper": dict(
+        spatial_weight=0.005,
+        sigma=0.005,
+        signature_weight=1.0,
+        balance=False,
+        refine=False,
+        outliers=False,
+    ),
+    # chosen by measurement (DEFAULT_EVIDENCE, notes/issue-4.md)
+    "default": dict(),
+}
+
+#: Where the ``default`` constants come from (measured on cat0->cat1 and michael1->michael2).
+DEFAULT_EVIDENCE = """\
+see /work/notes/issue-4.md, section "Sweep": D_avg / D_max (diameter) per setting.
+"""
+
+
+@dataclass
+class PreparedShape:
+    """Everything the matcher computes on one mesh (independent of the other shape).
+
+    Attributes:
+        mesh: :class:`~unispec_torch.mesh.TriMesh`; operators: ``MeshOperators``.
+        samples: int64 ``[n]`` vertex indices (farthest-point order).
+        sample_distances: float64 ``[n, N]`` geodesic distances from each sample.
+        pairwise: float64 ``[n, n]`` (symmetrised); d_max: its maximum.
+        spacing: median nearest-sample distance (units of ``d_max``).
+        hks: float64 ``[n, T]`` scaled log-HKS at the samples.
+        frames: :class:`~unispec_torch.anchors.OrientationFrames`.
+        timings: seconds per stage.
+    """
+
+    mesh: object
+    operators: object
+    samples: np.ndarray
+    sample_distances: np.ndarray
+    pairwise: np.ndarray
+    d_max: float
+    spacing: float
+    hks: np.ndarray
+    frames: OrientationFrames
+    timings: dict = field(default_factory=dict)
+
+    @property
+    def normalized_pairwise(self) -> np.ndarray:
+        return self.pairwise / self.d_max
+
+
+@dataclass
+class MatchResult:
+    """Output of :meth:`ShapeMatcher.match`.
+
+    Attributes:
+        source_samples: int64 ``[n]`` source vertex indices; target_samples: int64 ``[m]``.
+        soft: float32 ``[n, m]`` Sinkhorn correspondence; hard: int64 ``[n]`` target *sample*
+            index per source sample (the linear assignment; -1 unmatched).
+        matches: int64 ``[n]`` target *vertex* per source sample after refinement and
+            outlier control (-1 = dropped).
+        anchors: :class:`~unispec_torch.anchors.AnchorResult` (sample indices);
+            anchor_vertices: int64 ``[k, 2]`` (source vertex, target vertex).
+        matched_fraction: share of source samples with a match.
+        num_outliers: matches flagged; num_reassigned: of those, re-assigned; num_dropped:
+            set to -1.
+        orientation: orientation agreement of the final matches.
+        timings: seconds per stage (``load``, ``operators``, ``sampling``, ``signatures``,
+            ``anchors``, ``correspondence``, ``refinement``, ``total``).
+        source_mesh, target_mesh, source_operators, target_operators: for the dense step
+            (:func:`unispec_torch.dense.dense_from_match`) and for evaluation.
+        source, target: the :class:`PreparedShape` of each side.
+        config: the :class:`MatcherConfig` used.
+    """
+
+    source_samples: np.ndarray
+    target_samples: np.ndarray
+    soft: np.ndarray
+    hard: np.ndarray
+    matches: np.ndarray
+    anchors: AnchorResult
+    anchor_vertices: np.ndarray
+    matched_fraction: float
+    num_outliers: int
+    num_reassigned: int
+    num_dropped: int
+    orientation: float
+    timings: dict
+    source_mesh: object
+    target_mesh: object
+    source_operators: object
+    target_operators: object
+    source: PreparedShape
+    target: PreparedShape
+    config: MatcherConfig
+
+    def summary(self) -> str:
+        a = self.anchors
+        return (
+            f"{len(self.source_samples)} -> {len(self.target_samples)} samples, "
+            f"{a.num_anchors} anchors kept ({a.num_rejected} rejected), "
+            f"matched {self.matched_fraction:.3f} ({self.num_dropped} dropped, "
+            f"{self.num_reassigned} re-assigned), orientation agreement {self.orientation:.2f}, "
+            f"{self.timings.get('total', float('nan')):.2f} s"
+        )
+
+
+# ----------------------------------------------------------------------------- refinement
+
+
+def _refine_side(
+    query_dist,
+    other_dist,
+    ref_query_vertices,
+    ref_other_rows,
+    init_rows,
+    radius,
+    weights,
+    scale,
+    candidates=None,
+):
+    """For each query row q: the vertex v of the other shape near ``init_rows[q]`` minimising
+    ``sum_r w_qr |query_dist[q, ref_query_vertices[r]] - other_dist[ref_other_rows[r], v]|``
+    with ``w_qr = weights[r] exp(-(query_dist[q, ref]/scale)^2 / 2)`` (normalised)."""
+    nq = len(init_rows)
+    out = np.full(nq, -1, dtype=np.int64)
+    cost = np.full(nq, np.inf)
+    if len(ref_query_vertices) == 0:
+        return out, cost
+    da = query_dist[:, ref_query_vertices].astype(np.float32)  # [nq, R]
+    db = other_dist[ref_other_rows].astype(np.float32)  # [R, N_other]
+    base = weights.astype(np.float32)
+    for q in range(nq):
+        if init_rows[q] < 0:
+            continue
+        if candidates is None:
+            cand = np.nonzero(other_dist[init_rows[q]] < radius)[0]
+        else:
+            cand = candidates
+        w = base * np.exp(-0.5 * (da[q] / scale) ** 2)
+        total = w.sum()
+        if total <= 0 or len(cand) == 0:
+            continue
+        c = (w @ np.abs(da[q][:, None] - db[:, cand])) / total
+        k = int(np.argmin(c))
+        out[q] = cand[k]
+        cost[q] = float(c[k])
+    return out, cost
+
+
+def refine_matches(
+    dist_s: np.ndarray,
+    dist_t: np.ndarray,
+    sample_map: np.ndarray,
+    target_samples: np.ndarray,
+    *,
+    radius_s: float,
+    radius_t: float,
+    scale: float = 0.15,
+    passes: int = 2,
+    reliability: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Move each match to the target vertex that best agrees with the other matches.
+
+    Both directions are refined alternately so that every reference pair has one end on a
+    sample (whose distance field is known) and the other on a refined vertex: first each
+    matched target sample ``j`` gets the source vertex ``u_j`` near its matched source sample
+    minimising ``sum_i w |d_T(j, t_i) - d_S(i, u)|``; then each source sample ``i`` gets the
+    target vertex ``v_i`` within ``radius_t`` of its matched sample minimising
+    ``sum_j w |d_S(i, u_j) - d_T(j, v)|``. ``w`` favours references within about ``scale``
+    (geodesics of distant points change more under a non-isometric deformation).
+
+    Args:
+        dist_s: float ``[n, N_s]`` source-sample distance fields / source ``d_max``.
+        dist_t: float ``[m, N_t]`` target-sample distance fields / target ``d_max``.
+        sample_map: int64 ``[n]`` target sample per source sample (-1 unmatched), injective.
+        target_samples: int64 ``[m]`` target vertex of each target sample.
+        radius_s, radius_t: search radii (units of ``d_max``).
+        scale: locality of the reference weights; passes: alternations.
+        reliability: optional float ``[n]`` weight of each source sample as a reference.
+
+    Returns:
+        ``(matches [n] target vertex or -1, cost [n], source_vertex_of_target [m] or -1)``.
+    """
+    n, m = len(dist_s), len(dist_t)
+    sample_map = np.asarray(sample_map, dtype=np.int64)
+    if sample_map.shape != (n,):
+        raise TensorError(f"sample_map must be [{n}], got {sample_map.shape}")
+    matched = np.nonzero(sample_map >= 0)[0]
+    inverse = np.full(m, -1, dtype=np.int64)
+    inverse[sample_map[matched]] = matched
+    rel = np.ones(n) if reliability is None else np.asarray(reliability, dtype=np.float64)
+    current = np.where(sample_map >= 0, target_samples[np.maximum(sample_map, 0)], -1)
+    cost = np.full(n, np.inf)
+    source_of_target = np.full(m, -1, dtype=np.int64)
+    for _ in range(max(1, passes)):
+        # target sample j -> source vertex; references: (target vertex t_i, source sample i)
+        u, _ = _refine_side(
+            dist_t, dist_s, current[matched], matched, inverse, radius_s, rel[matched], scale
+        )
+        source_of_target = u
+        refs = np.nonzero(u >= 0)[0]
+        ref_w = np.where(inverse[refs] >= 0, rel[np.maximum(inverse[refs], 0)], 0.0)
+        v, cost = _refine_side(dist_s, dist_t, u[refs], refs, sample_map, radius_t, ref_w, scale)
+        current = v
+    return current, cost, source_of_target
+
+
+def reject_outliers(
+    dist_s: np.ndarray,
+    dist_t: np.ndarray,
+    matches: np.ndarray,
+    cost: np.ndarray,
+    source_of_target: np.ndarray,
+    *,
+    factor: float = 3.0,
+    scale: float = 0.15,
+    min_matched_fraction: float = 0.9,
+) -> tuple[np.ndarray, np.ndarray, int, int, int]:
+    """Re-assign or drop matches that disagree with their neighbours.
+
+    A match is an outlier when its consistency cost (the weighted mean disagreement of its
+    geodesic distances to the nearby reference pairs, :func:`refine_matches`) exceeds
+    ``factor`` times the median cost. Each outlier is searched again over *every* target
+    vertex using only the inlier references; it is kept when the new cost is below the
+    threshold, otherwise dropped (``-1``), worst first, never below
+    ``min_matched_fraction`` of the samples matched.
+
+    Returns:
+        ``(matches [n], cost [n], num_outliers, num_reassigned, num_dropped)``.
+    """
+    matches = np.asarray(matches, dtype=np.int64).copy()
+    cost = np.asarray(cost, dtype=np.float64).copy()
+    n = len(matches)
+    finite = np.isfinite(cost) & (matches >= 0)
+    if finite.sum() < 3:
+        return matches, cost, 0, 0, 0
+    threshold = factor * float(np.median(cost[finite]))
+    outlier = finite & (cost > threshold)
+    num_outliers = int(outlier.sum())
+    if num_outliers == 0:
+        return matches, cost, 0, 0, 0
+    # inlier references: target samples whose source vertex is the image of an inlier region
+    refs = np.nonzero(source_of_target >= 0)[0]
+    # weight references by how consistent the source sample nearest to their source vertex is
+    nearest_sample = np.argmin(dist_s[:, source_of_target[refs]], 0)
+    ref_w = (~outlier[nearest_sample]).astype(np.float64)
+    all_vertices = np.arange(dist_t.shape[1])
+    reassigned = 0
+    for i in np.nonzero(outlier)[0]:
+        v, c = _refine_side(
+            dist_s[i : i + 1],
+            dist_t,
+            source_of_target[refs],
+            refs,
+            np.array([0]),
+            np.inf,
+            ref_w,
+            scale,
+            candidates=all_vertices,
+        )
+        if v[0] >= 0 and c[0] <= threshold:
+            matches[i] = v[0]
+            cost[i] = c[0]
+            reassigned += 1
+    still = np.nonzero((matches >= 0) & (cost > threshold))[0]
+    allowed = max(
+        0, int(np.floor((1.0 - min_matched_fraction) * n + 1e-9)) - int(np.sum(matches < 0))
+    )
+    drop = still[np.argsort(-cost[still])][:allowed]
+    matches[drop] = -1
+    return matches, cost, num_outliers, reassigned, int(len(drop))
+
+
+# ----------------------------------------------------------------------------- matcher
+
+
+def _as_mesh(source):
+    from unispec_torch.mesh import TriMesh, load_mesh
+
+    if isinstance(source, TriMesh):
+        return source
+    return load_mesh(source)
+
+
+class _Threads:
+    def __init__(self, count):
+        self.count = count
+
+    def __enter__(self):
+        self.saved = torch.get_num_threads()
+        if self.count:
+            torch.set_num_threads(int(self.count))
+
+    def __exit__(self, *exc):
+        torch.set_num_threads(self.saved)
+
+
+class ShapeMatcher:
+    """Sparse shape correspondence with the unified spectral embedding.
+
+    Args:
+        preset: ``"default"`` (measured constants) or ``"paper"`` (literal constants).
+        **overrides: any :class:`MatcherConfig` field.
+
+    Example:
+        >>> from unispec_torch.mesh.synthetic import synthetic_pair
+        >>> s, t = synthetic_pair(seed=0)
+        >>> res = ShapeMatcher(num_samples=60, num_eigenpairs=30).match(s, t)
+        >>> res.matches.shape
+        (60,)
+    """
+
+    def __init__(self, preset: str = "default", **overrides):
+        if preset not in PRESETS:
+            raise ConfigError(f"unknown preset {preset!r}; use one of {sorted(PRESETS)}")
+        known = {f.name for f in dataclasses.fields(MatcherConfig)}
+        unknown = sorted(set(overrides) - known)
+        if unknown:
+            raise ConfigError(f"unknown matcher option(s) {unknown}; known: {sorted(known)}")
+        self.preset = preset
+        self.config = MatcherConfig(**{**PRESETS[preset], **overrides})
+
+    # -- per shape --------------------------------------------------------------------
+    def prepare(self, source) -> PreparedShape:
+        """Load one mesh and compute everything that does not depend on the other shape."""
+        from unispec_torch.functional.signatures import heat_kernel_signature
+        from unispec_torch.mesh import (
+            GeodesicSolver,
+            compute_operators,
+            farthest_point_sampling,
+            importance_sampling,
+        )
+
+        cfg = self.config
+        timings = {}
+        t0 = time.perf_counter()
+        mesh = _as_mesh(source)
+        timings["load"] = time.perf_counter() - t0
+        if mesh.num_vertices < cfg.num_samples:
+            from unispec_torch.errors import SamplingError
+
+            raise SamplingError(
+                f"mesh {mesh.name or ''} has {mesh.num_vertices} vertices, fewer than "
+                f"num_samples={cfg.num_samples}"
+            )
+        t0 = time.perf_counter()
+        operators = compute_operators(mesh, k=min(cfg.num_eigenpairs, mesh.num_vertices - 1))
+        timings["operators"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        solver = GeodesicSolver(mesh)
+        sampler = farthest_point_sampling if cfg.sampling == "fps" else importance_sampling
+        kwargs = {"solver": solver}
+        if cfg.sampling == "fps":
+            kwargs["start"] = "extremity"
+        else:
+            kwargs["seed"] = cfg.seed
+        samples, sample_distances = sampler(mesh, cfg.num_samples, **kwargs)
+        if not np.all(np.isfinite(sample_distances)):
+            # several components: distances across them are inf; keep them finite but large
+            finite_max = np.max(sample_distances[np.isfinite(sample_distances)])
+            sample_distances = np.where(
+                np.isfinite(sample_distances), sample_distances, 2.0 * finite_max
+            )
+        pairwise = sample_distances[:, samples]
+        pairwise = 0.5 * (pairwise + pairwise.T)
+        np.fill_diagonal(pairwise, 0.0)
+        d_max = float(pairwise.max())
+        if not d_max > 0:
+            raise UnispecError("all samples coincide: the mesh is degenerate")
+        nn = np.where(np.eye(len(samples), dtype=bool), np.inf, pairwise).min(1)
+        spacing = float(np.median(nn)) / d_max
+        timings["sampling"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        # unit-area spectrum so that diffusion times mean the same on every shape
+        area = float(mesh.area)
+        evals = torch.as_tensor(operators.evals * area)[None]
+        evecs = torch.as_tensor(operators.evecs[samples] * np.sqrt(area))[None]
+        hks = heat_kernel_signature(
+            evals, evecs, num_times=cfg.hks_num_times, scaled=True, log=True
+        )[0].numpy()
+        frames = distance_gradients(mesh.vertices, mesh.faces, samples, sample_distances)
+        timings["signatures"] = time.perf_counter() - t0
+        return PreparedShape(
+            mesh=mesh,
+            operators=operators,
+            samples=np.asarray(samples, dtype=np.int64),
+            sample_distances=sample_distances,
+            pairwise=pairwise,
+            d_max=d_max,
+            spacing=spacing,
+            hks=hks,
+            frames=frames,
+            timings=timings,
+        )
+
+    # -- per pair ---------------------------------------------------------------------
+    def _anchors(self, ps: PreparedShape, pt: PreparedShape) -> AnchorResult:
+        cfg = self.config
+        both = np.concatenate([ps.hks, pt.hks])
+        mean, std = both.mean(0), both.std(0)
+        std = np.where(std > 0, std, 1.0)
+        return find_anchors(
+            ps.normalized_pairwise,
+            pt.normalized_pairwise,
+            (ps.hks - mean) / std,
+            (pt.hks - mean) / std,
+            ps.frames,
+            pt.frames,
+            num_features=cfg.anchor_features,
+            num_candidates=cfg.anchor_candidates,
+            tolerance=cfg.anchor_tolerance,
+            max_anchors=cfg.max_anchors,
+            use_orientation=cfg.use_orientation,
+        )
+
+    def _features(self, ps, pt, anchors):
+        """Per-pair tensors of the learning layers: (f_s [n, C], f_t [m, C], D_s, D_t)."""
+        from unispec_torch.functional.signatures import combine_signature_pair, geodesic_field
+
+        cfg = self.config
+        dtype = torch.float64 if cfg.dtype == "float64" else torch.float32
+        ds = torch.as_tensor(ps.pairwise, dtype=dtype)[None]
+        dt = torch.as_tensor(pt.pairwise, dtype=dtype)[None]
+        field_s = geodesic_field(ds[:, :, anchors.source], torch.tensor([ps.d_max], dtype=dtype))
+        field_t = geodesic_field(dt[:, :, anchors.target], torch.tensor([pt.d_max], dtype=dtype))
+        hs = torch.as_tensor(ps.hks, dtype=dtype)[None]
+        ht = torch.as_tensor(pt.hks, dtype=dtype)[None]
+        fs, ft = combine_signature_pair(
+            hs,
+            field_s,
+            ht,
+            field_t,
+            weight=cfg.signature_weight,
+            normalize=cfg.normalize_signatures,
+        )
+        return fs[0], ft[0], ds[0], dt[0]
+
+    def _correspond(self, batch):
+        """Run the layers on one padded batch; returns per-pair (soft [n, m], hard [n])."""
+        from unispec_torch.functional.affinity import (
+            gaussian_affinity,
+            median_nn_bandwidth,
+            slh_orthogonalize,
+        )
+        from unispec_torch.functional.correspondence import unified_spectral_correspondence
+
+        cfg = self.config
+        device = torch.device(cfg.device)
+        B = len(batch)
+        n_max = max(f[0].shape[0] for f in batch)
+        m_max = max(f[1].shape[0] for f in batch)
+        C = batch[0][0].shape[1]
+        dtype = batch[0][0].dtype
+        fs = torch.zeros(B, n_max, C, dtype=dtype)
+        ft = torch.zeros(B, m_max, C, dtype=dtype)
+        ds = torch.zeros(B, n_max, n_max, dtype=dtype)
+        dt = torch.zeros(B, m_max, m_max, dtype=dtype)
+        ms = torch.zeros(B, n_max, dtype=torch.bool)
+        mt = torch.zeros(B, m_max, dtype=torch.bool)
+        for b, (a, c, d, e) in enumerate(batch):
+            n, m = a.shape[0], c.shape[0]
+            fs[b, :n], ft[b, :m], ds[b, :n, :n], dt[b, :m, :m] = a, c, d, e
+            ms[b, :n], mt[b, :m] = True, True
+        fs, ft, ds, dt, ms, mt = (x.to(device) for x in (fs, ft, ds, dt, ms, mt))
+        if cfg.assignment == "embedding":
+            res = unified_spectral_correspondence(
+                fs,
+                ft,
+                ds,
+                dt,
+                mask_s=ms,
+                mask_t=mt,
+                spatial_weight=cfg.spatial_weight,
+                sigma=cfg.sigma,
+                dim=cfg.dim,
+                orthogonalize=cfg.orthogonalize,
+                balance=cfg.balance,
+                temperature=cfg.temperature,
+            )
+            soft, cost = res.soft, res.cost
+        else:
+            sigma = cfg.sigma
+            if sigma is None:
+                sigma = median_nn_bandwidth(fs, ft, mask_x=ms, mask_y=mt)
+            if cfg.assignment == "signatures":
+                cost = torch.cdist(fs, ft)
+            else:
+                aff = gaussian_affinity(fs, ft, sigma, mask_x=ms, mask_y=mt)
+                aff = slh_orthogonalize(aff, mask_x=ms, mask_y=mt, clip=True)
+                cost = -aff
+            from unispec_torch.functional.assignment import sinkhorn
+
+            scale = cost[ms[:, :, None] & mt[:, None, :]].abs().mean().clamp_min(1e-12)
+            soft = sinkhorn(cost / scale, mask_s=ms, mask_t=mt, temperature=cfg.temperature)
+        out = []
+        cost = cost.detach().cpu().double().numpy()
+        soft = soft.detach().cpu().float().numpy()
+        for b, (a, c, _, _) in enumerate(batch):
+            n, m = a.shape[0], c.shape[0]
+            rows, cols = linear_sum_assignment(cost[b, :n, :m])
+            hard = np.full(n, -1, dtype=np.int64)
+            hard[rows] = cols
+            out.append((soft[b, :n, :m], hard))
+        return out
+
+    def _finish(self, ps, pt, anchors, soft, hard, timings, t_start) -> MatchResult:
+        cfg = self.config
+        t0 = time.perf_counter()
+        dist_s = ps.sample_distances / ps.d_max
+        dist_t = pt.sample_distances / pt.d_max
+        matches = np.where(hard >= 0, pt.samples[np.maximum(hard, 0)], -1)
+        num_outliers = num_reassigned = num_dropped = 0
+        if cfg.refine:
+            matches, cost, source_of_target = refine_matches(
+                dist_s,
+                dist_t,
+                hard,
+                pt.samples,
+                radius_s=cfg.refine_radius * ps.spacing,
+                radius_t=cfg.refine_radius * pt.spacing,
+                scale=cfg.refine_scale,
+                passes=cfg.refine_passes,
+            )
+            if cfg.outliers:
+                matches, cost, num_outliers, num_reassigned, num_dropped = reject_outliers(
+                    dist_s,
+                    dist_t,
+                    matches,
+                    cost,
+                    source_of_target,
+                    factor=cfg.outlier_factor,
+                    scale=cfg.refine_scale,
+                    min_matched_fraction=cfg.min_matched_fraction,
+                )
+        timings["refinement"] = time.perf_counter() - t0
+        timings["total"] = time.perf_counter() - t_start
+        hard_map = hard
+        orientation = orientation_agreement(ps.frames, pt.frames, hard_map, ps.normalized_pairwise)
+        return MatchResult(
+            source_samples=ps.samples,
+            target_samples=pt.samples,
+            soft=soft,
+            hard=hard,
+            matches=matches.astype(np.int64),
+            anchors=anchors,
+            anchor_vertices=np.stack([ps.samples[anchors.source], pt.samples[anchors.target]], 1),
+            matched_fraction=float(np.mean(matches >= 0)),
+            num_outliers=num_outliers,
+            num_reassigned=num_reassigned,
+            num_dropped=num_dropped,
+            orientation=orientation,
+            timings=timings,
+            source_mesh=ps.mesh,
+            target_mesh=pt.mesh,
+            source_operators=ps.operators,
+            target_operators=pt.operators,
+            source=ps,
+            target=pt,
+            config=cfg,
+        )
+
+    def _prepare_pair(self, source, target):
+        t_start = time.perf_counter()
+        ps = source if isinstance(source, PreparedShape) else self.prepare(source)
+        pt = target if isinstance(target, PreparedShape) else self.prepare(target)
+        timings = {k: ps.timings.get(k, 0.0) + pt.timings.get(k, 0.0) for k in ps.timings}
+        t0 = time.perf_counter()
+        anchors = self._anchors(ps, pt)
+        timings["anchors"] = time.perf_counter() - t0
+        return ps, pt, anchors, timings, t_start
+
+    def match(self, source, target) -> MatchResult:
+        """Match two shapes.
+
+        Args:
+            source, target: a path, a ``trimesh.Trimesh``, a :class:`~unispec_torch.mesh.TriMesh`,
+                a ``(vertices [N, 3], faces [F, 3])`` pair of arrays or tensors, or a
+                :class:`PreparedShape` from :meth:`prepare` (reused as is).
+
+        Returns:
+            :class:`MatchResult`.
+
+        Raises:
+            MeshFileError, MeshError, SamplingError, ConfigError: bad inputs.
+        """
+        with _Threads(self.config.num_threads):
+            ps, pt, anchors, timings, t_start = self._prepare_pair(source, target)
+            t0 = time.perf_counter()
+            ((soft, hard),) = self._correspond([self._features(ps, pt, anchors)])
+            timings["correspondence"] = time.perf_counter() - t0
+            return self._finish(ps, pt, anchors, soft, hard, timings, t_start)
+
+    def match_batch(self, pairs) -> list[MatchResult]:
+        """Match a list of ``(source, target)`` pairs, running the layers on one padded batch.
+
+        The results equal those of :meth:`match` one pair at a time (padding never changes a
+        result); the per-pair ``correspondence`` timing is the batch time divided by the
+        batch size.
+        """
+        pairs = list(pairs)
+        if not pairs:
+            raise ConfigError("match_batch needs at least one (source, target) pair")
+        with _Threads(self.config.num_threads):
+            prepared = [self._prepare_pair(s, t) for s, t in pairs]
+            t0 = time.perf_counter()
+            outputs = self._correspond([self._features(ps, pt, a) for ps, pt, a, _, _ in prepared])
+            per_pair = (time.perf_counter() - t0) / len(pairs)
+            results = []
+            for (ps, pt, anchors, timings, t_start), (soft, hard) in zip(prepared, outputs):
+                timings["correspondence"] = per_pair
+                results.append(self._finish(ps, pt, anchors, soft, hard, timings, t_start))
+            return results
+
+
+def default_num_threads() -> int:
+    """Threads to use on this machine (all cores, as seen by the OS)."""
+    return max(1, os.cpu_count() or 1)
