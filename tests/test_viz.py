@@ -12,6 +12,7 @@ from unispec_torch.viz import (
     _rigid_fit,
     _visible,
     canonical_frame,
+    local_orientation_agreement,
     plot_correspondence,
     plot_error_curves,
     plot_texture_transfer,
@@ -66,18 +67,32 @@ def test_flip_changes_only_the_target_panels(tmp_path, small_pair):
     assert right > 1e-3  # the target's sample colours moved to the other side
 
 
-def test_mirror_diagnostic_on_the_synthetic_pair():
+def test_orientation_agreement_detects_a_mirror_across_poses():
     source, target = synthetic_pair(seed=0)
     mirror = symmetry_map()
     samples = np.arange(0, source.num_vertices, 13)
-    cs, rs = canonical_frame(source.vertices, source.faces)
-    ct, rt = canonical_frame(target.vertices, target.faces)
-    s, t = (source.vertices - cs) @ rs.T, (target.vertices - ct) @ rt.T
-    rotation, gain = _rigid_fit(s[samples], t[samples])
-    assert np.linalg.det(rotation) == pytest.approx(1.0)
-    assert gain < 0.02
-    _, gain = _rigid_fit(s[samples], t[mirror[samples]])
-    assert gain > 0.5
+    assert local_orientation_agreement(source, target, samples, samples) > 0.95
+    assert local_orientation_agreement(source, target, samples, mirror[samples]) < 0.05
+    # one flipped leg among correct matches lowers it only a little
+    partial = samples.copy()
+    leg = (source.vertices[samples, 0] > 0.5) & (source.vertices[samples, 2] < -0.3)
+    partial[leg] = mirror[samples[leg]]
+    value = local_orientation_agreement(source, target, samples, partial)
+    assert 0.5 < value < 0.99
+    assert np.isnan(local_orientation_agreement(source, target, samples[:2], samples[:2]))
+
+
+def test_rigid_fit_is_a_rotation():
+    rng = np.random.default_rng(0)
+    points = rng.normal(size=(30, 3))
+    angle = 0.7
+    rot = np.array(
+        [[np.cos(angle), -np.sin(angle), 0], [np.sin(angle), np.cos(angle), 0], [0, 0, 1]]
+    )
+    fitted = _rigid_fit(points, points @ rot.T)
+    np.testing.assert_allclose(fitted @ rot, np.eye(3), atol=1e-10)
+    mirrored = _rigid_fit(points, points * [1, 1, -1])
+    assert np.linalg.det(mirrored) == pytest.approx(1.0)  # never a reflection
 
 
 def test_canonical_frame_is_proper_and_cannot_undo_a_mirror(small_pair):
@@ -189,9 +204,6 @@ def test_tosca_cat_flip_picture(tmp_path, shared_data):
     samples = np.random.default_rng(0).choice(cat0.num_vertices, 200, replace=False)
     out = plot_correspondence(cat0, cat1, samples, mirror[samples], tmp_path / "cat.png", dpi=60)
     assert _read_png(out).shape[1] > 600
-    cs, rs = canonical_frame(cat0.vertices, cat0.faces)
-    ct, rt = canonical_frame(cat1.vertices, cat1.faces)
-    s, t = (cat0.vertices - cs) @ rs.T, (cat1.vertices - ct) @ rt.T
-    # measured: identity 0.00, .sym-flipped 0.30 (the picture's title flags it as mirrored)
-    assert _rigid_fit(s[samples], t[samples])[1] < 0.02
-    assert _rigid_fit(s[samples], t[mirror[samples]])[1] > 0.15
+    # measured: identity 0.99, .sym-flipped 0.006 (the picture's title flags it as mirrored)
+    assert local_orientation_agreement(cat0, cat1, samples, samples) > 0.95
+    assert local_orientation_agreement(cat0, cat1, samples, mirror[samples]) < 0.05

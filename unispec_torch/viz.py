@@ -8,9 +8,10 @@ Both shapes are drawn in a canonical frame so that a left/right flip is visible:
   produced by the alignment, and a flipped limb shows as swapped colours;
 - when matches are given, the target is rotated onto the source by the best rigid fit of the
   matched samples (Kabsch, determinant +1): it fixes head/tail and up/down from the bulk of
-  the map but cannot undo a mirror, so flipped limbs keep mismatched colours. The title also
-  reports how much better the best *reflection* would fit: a globally mirrored map can be
-  mimicked by a rotation (a human seen from behind), and this number gives it away;
+  the map but cannot undo a mirror, so flipped limbs keep mismatched colours. A globally
+  mirrored map can still be mimicked by a rotation (a human seen from behind), so the title
+  also reports :func:`local_orientation_agreement` (near 1 for a correct map, near 0 for a
+  mirror, robust to articulation) and flags a mirrored map;
 - two views: along the third and along the second principal axis (slightly oblique), so the
   left and right sides of an animal (top view) or of a standing human (front view) appear
   side by side in one of them.
@@ -40,6 +41,7 @@ from unispec_torch.errors import ConfigError, MeshError, TensorError
 
 __all__ = [
     "canonical_frame",
+    "local_orientation_agreement",
     "position_colors",
     "plot_correspondence",
     "plot_error_curves",
@@ -132,35 +134,106 @@ def canonical_frame(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray
     return centre, axes
 
 
-def _rigid_fit(source_points: np.ndarray, target_points: np.ndarray):
-    """Rotation ``R`` (det +1) minimising ``sum |R t_i - s_i|^2`` about the points' centroids.
-
-    Returns:
-        ``(R [3, 3], mirror_gain)``: ``mirror_gain`` is how much smaller the residual of the
-        best *reflection* is, relative to the best rotation's (``0`` when the rotation is as
-        good; near ``1`` for a map that mirrors the shape).
-    """
+def _rigid_fit(source_points: np.ndarray, target_points: np.ndarray) -> np.ndarray:
+    """Rotation ``R`` (det +1) minimising ``sum |R t_i - s_i|^2`` about the points' centroids."""
     s = source_points - source_points.mean(axis=0)
     t = target_points - target_points.mean(axis=0)
-    u, sigma, vt = np.linalg.svd(t.T @ s)
+    u, _, vt = np.linalg.svd(t.T @ s)
     d = np.sign(np.linalg.det(vt.T @ u.T)) or 1.0
-    rotation = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
-    total = float((s**2).sum() + (t**2).sum())
-    proper = total - 2 * float(sigma[0] + sigma[1] + d * sigma[2])
-    improper = total - 2 * float(sigma[0] + sigma[1] - d * sigma[2])
-    best_orthogonal = min(proper, improper)
-    gain = 0.0 if proper <= 0 else max(0.0, (proper - best_orthogonal) / proper)
-    return rotation, gain
+    return vt.T @ np.diag([1.0, 1.0, d]) @ u.T
 
 
-def _align_target(cvs, cvt, pairs_s, pairs_t, align: str):
-    """Target canonical coordinates rotated onto the source's; plus the mirror diagnostic."""
+def _vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Area-weighted unit vertex normals (outward when the winding is)."""
+    cross = np.cross(
+        vertices[faces[:, 1]] - vertices[faces[:, 0]], vertices[faces[:, 2]] - vertices[faces[:, 0]]
+    )
+    normals = np.zeros_like(vertices)
+    for k in range(3):
+        np.add.at(normals, faces[:, k], cross)
+    return normals / np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-300)
+
+
+def local_orientation_agreement(
+    mesh_s,
+    mesh_t,
+    source_vertices,
+    target_vertices,
+    *,
+    neighbours: int = 6,
+    min_sine: float = 0.3,
+) -> float:
+    """Fraction of local triples of matches whose orientation the map keeps (no ground truth).
+
+    For every matched source point ``p_i`` and pairs of its nearest matched neighbours
+    ``p_j, p_k`` (Euclidean, on the source), compare the signs of
+    ``det[p_j - p_i, p_k - p_i, n_i]`` on both shapes (``n`` the outward vertex normal). Local
+    triples move almost rigidly under articulation, and a mirror reverses every sign, so the
+    agreement is near 1 for a correct map and near 0 for a mirrored one, whatever the poses.
+    Triples whose edge lengths change by more than 2x between the shapes (wrong matches) or
+    that are nearly collinear (``|sine| < min_sine``) are skipped. Needs consistent winding.
+
+    Args:
+        mesh_s, mesh_t: meshes; source_vertices, target_vertices: int ``[n]`` matched pairs.
+
+    Returns:
+        float in ``[0, 1]``; NaN when fewer than 3 pairs or no triple qualifies.
+    """
+    from scipy.spatial import cKDTree
+
+    vs, fs = _mesh_arrays(mesh_s, "mesh_s")
+    vt, ft = _mesh_arrays(mesh_t, "mesh_t")
+    src = _indices(source_vertices, "source_vertices", len(vs), allow_unmatched=False)
+    tgt = _indices(target_vertices, "target_vertices", len(vt), allow_unmatched=False)
+    if len(src) != len(tgt):
+        raise TensorError(f"{len(src)} source vertices but {len(tgt)} target vertices")
+    if len(src) < 3:
+        return float("nan")
+    p, q = vs[src], vt[tgt]
+    n_s, n_t = _vertex_normals(vs, fs)[src], _vertex_normals(vt, ft)[tgt]
+    k = min(neighbours, len(src) - 1)
+    _, nn = cKDTree(p).query(p, k=k + 1)
+    i = np.repeat(np.arange(len(src)), k - 1)
+    j = nn[:, 1:k].reshape(-1)
+    m = nn[:, 2 : k + 1].reshape(-1)
+
+    def signed_sine(x, normals):
+        a, b = x[j] - x[i], x[m] - x[i]
+        det = np.einsum("ij,ij->i", np.cross(a, b), normals[i])
+        return det / np.maximum(np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1), 1e-300)
+
+    s_s, s_t = signed_sine(p, n_s), signed_sine(q, n_t)
+    ratio_j = np.linalg.norm(q[j] - q[i], axis=1) / np.maximum(
+        np.linalg.norm(p[j] - p[i], axis=1), 1e-300
+    )
+    ratio_m = np.linalg.norm(q[m] - q[i], axis=1) / np.maximum(
+        np.linalg.norm(p[m] - p[i], axis=1), 1e-300
+    )
+    good = (np.abs(s_s) > min_sine) & (np.abs(s_t) > min_sine)
+    good &= (ratio_j > 0.5) & (ratio_j < 2.0) & (ratio_m > 0.5) & (ratio_m < 2.0)
+    if not good.any():
+        return float("nan")
+    return float(np.mean(np.sign(s_s[good]) == np.sign(s_t[good])))
+
+
+def _orientation_summary(mesh_s, mesh_t, pairs_s, pairs_t) -> str:
+    agreement = local_orientation_agreement(mesh_s, mesh_t, pairs_s, pairs_t)
+    if not np.isfinite(agreement):
+        return ""
+    text = f"; local orientation kept by {agreement:.0%} of triples"
+    if agreement < 0.5:
+        text += " (MAP LOOKS MIRRORED)"
+    return text
+
+
+def _align_target(cvs, cvt, pairs_s, pairs_t, align: str) -> np.ndarray:
+    """Target canonical coordinates rotated (never reflected) onto the source's."""
     if align == "pca" or len(pairs_s) < 3:
-        return cvt, None
-    rotation, gain = _rigid_fit(cvs[pairs_s], cvt[pairs_t])
+        return cvt
+    rotation = _rigid_fit(cvs[pairs_s], cvt[pairs_t])
     centre_t = cvt[pairs_t].mean(axis=0)
     centre_s = cvs[pairs_s].mean(axis=0)
-    return (cvt - centre_t) @ rotation.T + centre_s, gain
+    return (cvt - centre_t) @ rotation.T + centre_s
 
 
 def position_colors(points: np.ndarray, reference: np.ndarray | None = None) -> np.ndarray:
@@ -314,7 +387,7 @@ def plot_correspondence(
     ct, rt = canonical_frame(vt, ft)
     cvs, cvt = (vs - cs) @ rs.T, (vt - ct) @ rt.T
     matched = matches >= 0
-    cvt, mirror_gain = _align_target(cvs, cvt, samples[matched], matches[matched], align)
+    cvt = _align_target(cvs, cvt, samples[matched], matches[matched], align)
     colors = position_colors(cvs[samples])
     colors[~matched] = _UNMATCHED
     markers = np.where(matched, "o", "X")
@@ -349,12 +422,7 @@ def plot_correspondence(
         axes[row, 0].set_title(f"{names[0]} ({view_names[row]})", fontsize=9)
         axes[row, 1].set_title(f"{names[1]} ({view_names[row]})", fontsize=9)
     summary = f"{int(matched.sum())}/{len(matches)} samples matched"
-    if mirror_gain is not None:
-        summary += (
-            f"; mirror test: best reflection fits {mirror_gain:.0%} better than best rotation"
-        )
-        if mirror_gain > 0.15:
-            summary += " (MAP LOOKS MIRRORED)"
+    summary += _orientation_summary(mesh_s, mesh_t, samples[matched], matches[matched])
     fig.suptitle(f"{title}\n{summary}" if title else summary, fontsize=11)
     # fixed layout (not tight_layout): panels do not move with the title's length
     fig.subplots_adjust(left=0.02, right=0.98, bottom=0.02, top=0.88, wspace=0.04, hspace=0.1)
@@ -478,7 +546,7 @@ def plot_texture_transfer(
         target_colors[hit] = sums[hit] / counts[hit, None]
         pairs_s, pairs_t = np.flatnonzero(ok), values[ok]
     step = max(1, len(pairs_s) // 5000)
-    cvt, mirror_gain = _align_target(cvs, cvt, pairs_s[::step], pairs_t[::step], "matches")
+    cvt = _align_target(cvs, cvt, pairs_s[::step], pairs_t[::step], "matches")
     face_s = source_colors[fs].mean(axis=1)
     face_t = target_colors[ft].mean(axis=1)
     plt = _pyplot()
@@ -492,8 +560,7 @@ def plot_texture_transfer(
     axes[0, 1].set_title(f"{names[1]}: colour transferred through the map", fontsize=9)
     coverage = float((target_colors != _UNMATCHED).any(axis=1).mean())
     summary = f"{coverage:.0%} of target vertices coloured"
-    if mirror_gain is not None:
-        summary += f"; mirror test: reflection fits {mirror_gain:.0%} better than rotation"
+    summary += _orientation_summary(mesh_s, mesh_t, pairs_s[::step], pairs_t[::step])
     fig.suptitle(f"{title}\n{summary}" if title else summary, fontsize=11)
     # fixed layout (not tight_layout): panels do not move with the title's length
     fig.subplots_adjust(left=0.02, right=0.98, bottom=0.02, top=0.88, wspace=0.04, hspace=0.1)
