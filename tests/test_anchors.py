@@ -1,0 +1,137 @@
+"""Tests of unispec_torch.anchors: orientation frames, triple orientation, anchor search."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from unispec_torch.anchors import (
+    distance_gradients,
+    find_anchors,
+    geodesic_field_assignment,
+    map_distortion,
+    orientation_agreement,
+    triple_orientation,
+)
+from unispec_torch.errors import ConfigError, TensorError
+
+
+def _grid(n=9):
+    xs, ys = np.meshgrid(np.linspace(0, 1, n), np.linspace(0, 1, n), indexing="ij")
+    V = np.stack([xs.ravel(), ys.ravel(), np.zeros(n * n)], 1)
+    idx = np.arange(n * n).reshape(n, n)
+    a, b, c, d = idx[:-1, :-1], idx[1:, :-1], idx[1:, 1:], idx[:-1, 1:]
+    F = np.concatenate(
+        [np.stack([a, b, c], -1).reshape(-1, 3), np.stack([a, c, d], -1).reshape(-1, 3)]
+    )
+    return V, F
+
+
+def test_gradients_of_euclidean_distance_on_a_plane():
+    V, F = _grid()
+    samples = np.array([0, 40, 80])  # corner, centre, opposite corner
+    D = np.linalg.norm(V[samples][:, None] - V[None], axis=-1)
+    frames = distance_gradients(V, F, samples, D)
+    # at the centre the gradient of the distance to corner 0 points away from it: (1, 1)/sqrt 2
+    np.testing.assert_allclose(frames.gradients[1, 0], [2**-0.5, 2**-0.5, 0], atol=0.05)
+    np.testing.assert_allclose(np.abs(frames.normals[:, 2]), 1.0)
+
+
+def test_triple_orientation_flips_under_a_mirror():
+    V, F = _grid()
+    samples = np.array([0, 8, 40, 72, 80])
+    D = np.linalg.norm(V[samples][:, None] - V[None], axis=-1)
+    frames = distance_gradients(V, F, samples, D)
+    # mirror x -> -x; re-wind the faces so that the normal stays +z: orientation reversed
+    Vm = V * np.array([-1.0, 1.0, 1.0])
+    frames_m = distance_gradients(Vm, F[:, ::-1], samples, D)
+    a, b, c = np.array([0, 0, 1]), np.array([1, 3, 4]), np.array([2, 2, 2])
+    s = triple_orientation(frames, a, b, c)
+    sm = triple_orientation(frames_m, a, b, c)
+    assert np.all(np.abs(s) > 0.5)
+    np.testing.assert_array_equal(np.sign(s), -np.sign(sm))
+
+
+def test_distance_gradients_checks_shapes():
+    V, F = _grid(4)
+    with pytest.raises(TensorError, match="sample_distances"):
+        distance_gradients(V, F, np.array([0, 1]), np.zeros((2, 3)))
+
+
+@pytest.fixture(scope="module")
+def synthetic_frames():
+    from unispec_torch.mesh import GeodesicSolver, farthest_point_sampling
+    from unispec_torch.mesh.synthetic import symmetry_map, synthetic_pair
+
+    source, _ = synthetic_pair(0)
+    solver = GeodesicSolver(source)
+    samples, dist = farthest_point_sampling(source, 60, solver=solver)
+    frames = distance_gradients(source.vertices, source.faces, samples, dist)
+    pairwise = dist[:, samples]
+    pairwise = 0.5 * (pairwise + pairwise.T) / pairwise.max()
+    return source, samples, dist, frames, pairwise, symmetry_map()
+
+
+def test_orientation_agreement_separates_identity_from_mirror(synthetic_frames):
+    source, samples, dist, frames, pairwise, sym = synthetic_frames
+    identity = np.arange(len(samples))
+    # the mirror map on the samples: the sample nearest to each sample's mirror vertex
+    mirror = np.argmin(dist[:, sym[samples]], 0)
+    assert orientation_agreement(frames, frames, identity, pairwise) > 0.95
+    assert orientation_agreement(frames, frames, mirror, pairwise) < 0.3
+    # an isometry keeps all distances: the mirror is intrinsically perfect too
+    assert map_distortion(pairwise, pairwise, mirror) < 0.05
+
+
+def test_find_anchors_rejects_the_mirror_twin(synthetic_frames):
+    """Self-matching a mirror-symmetric shape: distances alone cannot choose, orientation can."""
+    source, samples, dist, frames, pairwise, sym = synthetic_frames
+    hks = np.sort(pairwise, 1)[:, 1:9]  # any intrinsic signature (symmetric like the HKS)
+    res = find_anchors(pairwise, pairwise, hks, hks, frames, frames, max_anchors=10)
+    assert res.num_anchors >= 6
+    err = dist[res.source, samples[res.target]] / dist.max()
+    assert err.max() < 0.05, err
+    assert res.orientation > 0.9
+    assert res.num_oriented < res.num_triples  # orientation removed candidate triples
+
+
+def test_find_anchors_validates():
+    D = np.zeros((5, 5))
+    with pytest.raises(TensorError):
+        find_anchors(D, np.zeros((5, 4)), np.zeros((5, 2)), np.zeros((5, 2)), None, None)
+    with pytest.raises(ConfigError):
+        find_anchors(D, D, np.zeros((5, 2)), np.zeros((5, 2)), None, None, num_features=2)
+
+
+def test_geodesic_field_assignment_recovers_a_permutation():
+    rng = np.random.default_rng(0)
+    P = rng.normal(size=(30, 3))
+    D = np.linalg.norm(P[:, None] - P[None], axis=-1)
+    perm = rng.permutation(30)
+    Dt = D[np.ix_(perm, perm)]  # target sample j = source sample perm[j]
+    inv = np.argsort(perm)
+    anchors = np.array([0, 5, 9, 17])
+    out = geodesic_field_assignment(D, Dt, anchors, inv[anchors])
+    np.testing.assert_array_equal(out, inv)
+
+
+@pytest.mark.slow
+def test_anchors_on_a_real_pair_with_shuffled_target(shared_data):
+    """camel frame 01 against a vertex-shuffled copy of itself: every kept anchor correct."""
+    from unispec_torch.matcher import ShapeMatcher
+    from unispec_torch.mesh import load_mesh
+    from unispec_torch.pairs import shuffle_vertices
+
+    mesh = load_mesh(shared_data / "camel_gallop" / "camel-gallop-01.off")
+    target, new_index = shuffle_vertices(mesh, seed=3)
+    matcher = ShapeMatcher(num_samples=120, num_eigenpairs=40)
+    ps, pt = matcher.prepare(mesh), matcher.prepare(target)
+    res = matcher._anchors(ps, pt)
+    assert res.num_anchors >= 8
+    # the true image of each source anchor vertex, against the matched target vertex
+    true = new_index[ps.samples[res.source]]
+    got = pt.samples[res.target]
+    err = np.linalg.norm(target.vertices[true] - target.vertices[got], axis=1)
+    scale = np.sqrt(mesh.area)
+    assert np.all(err < 0.1 * scale), err / scale
+    assert res.orientation > 0.7
