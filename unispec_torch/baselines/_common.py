@@ -1,0 +1,61 @@
+"""Input checks shared by the baselines, built on :mod:`unispec_torch.functional._validation`.
+
+Private to :mod:`unispec_torch.baselines`; every check raises
+:class:`~unispec_torch.errors.TensorError` naming the argument and the counts involved.
+"""
+
+from __future__ import annotations
+
+from torch import Tensor
+
+from unispec_torch.errors import TensorError
+from unispec_torch.functional._validation import (
+    check_float,
+    check_mask,
+    check_same_device,
+    pair_mask,
+)
+
+
+def check_points(name: str, x: Tensor, mask: Tensor | None, *, min_valid: int = 1) -> Tensor:
+    """Validate per-sample rows ``x [B, n, C]`` (finite where valid); return the mask ``[B, n]``."""
+    check_float(x, name, ndim=3, finite=False)
+    mask = check_mask(
+        mask, f"mask of {name}", x.shape[0], x.shape[1], x.device, min_valid=min_valid
+    )
+    check_float(x, name, mask=mask[:, :, None])
+    return mask
+
+
+def check_distances(name: str, dist: Tensor, mask: Tensor | None, *, min_valid: int = 2) -> Tensor:
+    """Validate distances among samples ``dist [B, n, n]``: finite and >= 0 between valid ones."""
+    check_float(dist, name, ndim=3, finite=False)
+    if dist.shape[1] != dist.shape[2]:
+        raise TensorError(f"{name} must be square [B, n, n], got {list(dist.shape)}")
+    mask = check_mask(
+        mask, f"mask of {name}", dist.shape[0], dist.shape[1], dist.device, min_valid=min_valid
+    )
+    valid = pair_mask(mask, mask)
+    values = dist[valid]
+    bad = int((~(values >= 0) | ~values.isfinite()).sum())
+    if bad:
+        raise TensorError(
+            f"{name} has {bad} negative, NaN or infinite distance(s) between valid samples "
+            "(several connected components?)"
+        )
+    return mask
+
+
+def check_pair(x_s: Tensor, x_t: Tensor, names: tuple[str, str] = ("source", "target")) -> None:
+    """Two batches must agree in batch size, dtype and device."""
+    if x_s.shape[0] != x_t.shape[0]:
+        raise TensorError(
+            f"{names[0]} and {names[1]} have different batch sizes: "
+            f"{x_s.shape[0]} vs {x_t.shape[0]}"
+        )
+    check_same_device((names[0], x_s), (names[1], x_t))
+
+
+def masked_max(values: Tensor, valid: Tensor) -> Tensor:
+    """Largest entry per batch item over ``valid`` entries: ``[B, ...] -> [B]``."""
+    return values.masked_fill(~valid, float("-inf")).flatten(1).amax(-1)
