@@ -12,9 +12,9 @@ Both shapes are drawn in a canonical frame so that a left/right flip is visible:
   mirrored map can still be mimicked by a rotation (a human seen from behind), so the title
   also reports :func:`local_orientation_agreement` (near 1 for a correct map, near 0 for a
   mirror, robust to articulation) and flags a mirrored map;
-- two views: along the third and along the second principal axis (slightly oblique), so the
-  left and right sides of an animal (top view) or of a standing human (front view) appear
-  side by side in one of them.
+- two views: along the third principal axis and from the negative side of the second
+  (slightly oblique), so the left and right limbs of an animal (seen from below) or of a
+  standing human (front view) appear side by side in one of them.
 
 Surfaces are painted back to front as flat-shaded triangles (a 2-D ``PolyCollection``, fast
 and depth-correct for closed and open meshes); samples are dots, hidden when the surface
@@ -250,8 +250,9 @@ def _view_basis(view: int) -> np.ndarray:
     """Rows: screen x, screen y, towards the viewer (in canonical coordinates)."""
     if view == 0:  # along the third axis: the plane of the two longest axes
         towards = np.array([0.0, -0.3, 1.0])
-    else:  # along the second axis
-        towards = np.array([0.0, 1.0, 0.3])
+    else:  # along the second axis, from its negative side: an animal seen from below, legs
+        # spread left and right (the second axis points away from the legs)
+        towards = np.array([0.0, -1.0, 0.3])
     towards /= np.linalg.norm(towards)
     right = np.array([1.0, 0.0, 0.0])
     up = np.cross(towards, right)
@@ -336,6 +337,15 @@ def _visible(screen: np.ndarray, faces: np.ndarray, points: np.ndarray, res: int
     return points[:, 2] >= depth[pij[:, 0], pij[:, 1]] - 2.5 * cell
 
 
+def _patch_colors(vertices, faces, centres, colors, strength: float = 0.45) -> np.ndarray:
+    """Face colours float ``[F, 3]``: each vertex tinted by its nearest centre's colour."""
+    from scipy.spatial import cKDTree
+
+    _, nearest = cKDTree(centres).query(vertices)
+    tint = (1.0 - strength) * _GREY + strength * colors[nearest]
+    return tint[faces].mean(axis=1)
+
+
 # ----------------------------------------------------------------------------- pictures
 def plot_correspondence(
     mesh_s,
@@ -347,6 +357,7 @@ def plot_correspondence(
     title: str | None = None,
     align: str = "matches",
     point_size: float = 22.0,
+    fill: bool = True,
     dpi: int = 110,
 ):
     """Two shapes side by side, matched samples in the same colour (colour = source position).
@@ -362,6 +373,9 @@ def plot_correspondence(
             fit of the matched samples, a rotation, never a reflection) or ``"pca"`` (each
             shape in its own principal frame).
         point_size, dpi: sample dot size and resolution.
+        fill: also tint the surfaces: every vertex takes the (lightened) colour of its nearest
+            matched sample, on the source, and of its nearest matched target vertex on the
+            target, so a flipped limb shows as a whole patch of the wrong colour.
 
     Returns:
         ``path`` as given.
@@ -391,6 +405,10 @@ def plot_correspondence(
     colors = position_colors(cvs[samples])
     colors[~matched] = _UNMATCHED
     markers = np.where(matched, "o", "X")
+    face_s = face_t = None
+    if fill and matched.any():
+        face_s = _patch_colors(cvs, fs, cvs[samples[matched]], colors[matched])
+        face_t = _patch_colors(cvt, ft, cvt[matches[matched]], colors[matched])
 
     plt = _pyplot()
     fig, axes = plt.subplots(2, 2, figsize=(11, 8.5))
@@ -402,6 +420,7 @@ def plot_correspondence(
             cvs,
             fs,
             basis,
+            face_colors=face_s,
             points=cvs[samples],
             point_colors=colors,
             point_markers=markers,
@@ -412,6 +431,7 @@ def plot_correspondence(
             cvt,
             ft,
             basis,
+            face_colors=face_t,
             points=cvt[matches[matched]],
             point_colors=colors[matched],
             point_markers=np.full(matched.sum(), "o"),
