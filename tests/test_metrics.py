@@ -123,6 +123,9 @@ def test_summarize_keys_and_values():
     assert out["D_avg"] == out["D_avg_diameter"] == pytest.approx((1.0 + 0.5) / 2)
     assert out["D_max"] == pytest.approx(1.0)
     assert out["D_avg_sqrt_area"] == pytest.approx(2 * out["D_avg_diameter"])
+    # Princeton curve on the sqrt(area) scale: errors 0.5, 1.0 (> 0.25) and one unmatched
+    assert out["auc"] == out["auc_sqrt_area"] == 0.0
+    assert out["auc_diameter"] == 0.0
     assert out["floor_D_avg"] == 0.0 and math.isnan(out["floor_ratio"])
     assert out["flip_rate"] == pytest.approx(1.0)
     assert out["D_avg_sym"] == pytest.approx(0.0) and out["auc_sym_diameter"] == pytest.approx(

@@ -406,7 +406,8 @@ def summarize(
 
     - ``num_samples``, ``matched_fraction``, ``diameter``, ``sqrt_area``;
     - ``D_avg``, ``D_max`` (= ``D_avg_diameter``, ``D_max_diameter``), ``D_avg_sqrt_area``,
-      ``D_max_sqrt_area``; ``auc_diameter``, ``auc_sqrt_area`` (curves over ``thresholds``);
+      ``D_max_sqrt_area``; ``auc_diameter``, ``auc_sqrt_area`` (curves over ``thresholds``)
+      and ``auc`` (= ``auc_sqrt_area``, the Princeton curve's convention);
     - with ``target_samples``: ``floor_D_avg``, ``floor_D_max`` (diameter) and
       ``floor_ratio = D_avg / floor_D_avg`` (the same for either normaliser);
     - with ``dist_from_sym_gt``: ``flip_rate``, ``D_avg_sym``, ``D_max_sym`` (diameter, flips
@@ -444,6 +445,7 @@ def summarize(
         out["auc_sqrt_area"] = auc(*error_curve(e_area, thresholds))
     else:
         out.update(D_avg_sqrt_area=nan, D_max_sqrt_area=nan, auc_sqrt_area=nan)
+    out["auc"] = out["auc_sqrt_area"]
     if target_samples is not None:
         floor = torch.as_tensor(sampling_floor(dist_from_gt, target_samples, diameter))
         out["floor_D_avg"], out["floor_D_max"] = mean_max_errors(floor)
