@@ -1,0 +1,155 @@
+"""Tests of unispec_torch.matcher: presets, inputs, accuracy on a shuffled pair, batch path."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from unispec_torch.errors import ConfigError, SamplingError
+from unispec_torch.matcher import (
+    PRESETS,
+    MatcherConfig,
+    ShapeMatcher,
+    refine_matches,
+    reject_outliers,
+)
+from unispec_torch.mesh.synthetic import symmetry_map, synthetic_pair
+from unispec_torch.pairs import evaluate_match, shuffle_vertices
+
+N_SAMPLES = 80
+
+
+@pytest.fixture(scope="module")
+def shuffled_pair():
+    source, target = synthetic_pair(0)
+    shuffled, new_index = shuffle_vertices(target, seed=5)
+    sym = symmetry_map()
+    # mirror on the shuffled target: new j -> old perm[j] -> mirror -> new
+    old = np.empty_like(new_index)
+    old[new_index] = np.arange(len(new_index))
+    return source, shuffled, new_index, new_index[sym[old]]
+
+
+@pytest.fixture(scope="module")
+def matcher():
+    return ShapeMatcher(num_samples=N_SAMPLES, num_eigenpairs=40)
+
+
+@pytest.fixture(scope="module")
+def result(matcher, shuffled_pair):
+    source, target, _, _ = shuffled_pair
+    return matcher.match(source, target)
+
+
+def test_presets_and_config_validation():
+    paper = ShapeMatcher("paper").config
+    assert (paper.spatial_weight, paper.sigma, paper.signature_weight) == (0.005, 0.005, 1.0)
+    assert ShapeMatcher().config == MatcherConfig(**PRESETS["default"])
+    assert ShapeMatcher(dim=7).config.dim == 7
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        paper.dim = 3
+    with pytest.raises(ConfigError, match="unknown preset"):
+        ShapeMatcher("fast")
+    with pytest.raises(ConfigError, match="unknown matcher option"):
+        ShapeMatcher(num_sample=10)
+    with pytest.raises(ConfigError, match="assignment"):
+        ShapeMatcher(assignment="greedy")
+    with pytest.raises(ConfigError, match="spatial_weight"):
+        ShapeMatcher(spatial_weight=-1.0)
+
+
+def test_result_shapes(result):
+    n = N_SAMPLES
+    assert result.source_samples.shape == (n,) and result.source_samples.dtype == np.int64
+    assert result.target_samples.shape == (n,)
+    assert result.soft.shape == (n, n) and result.soft.dtype == np.float32
+    assert result.hard.shape == (n,) and result.matches.shape == (n,)
+    assert len(np.unique(result.hard[result.hard >= 0])) == np.sum(result.hard >= 0)
+    assert np.all(result.matches < result.target_mesh.num_vertices)
+    assert result.matched_fraction >= 0.9
+    assert result.anchors.num_anchors >= 3
+    assert result.anchor_vertices.shape == (result.anchors.num_anchors, 2)
+    for stage in ("load", "operators", "sampling", "anchors", "correspondence", "refinement"):
+        assert result.timings[stage] >= 0
+    assert "anchors kept" in result.summary()
+
+
+def test_accuracy_on_a_shuffled_target(result, shuffled_pair):
+    """Nothing may rely on the shared vertex order: the target is shuffled."""
+    _, _, new_index, sym = shuffled_pair
+    summary = evaluate_match(result, new_index, sym)
+    assert summary["matched_fraction"] >= 0.9
+    assert summary["D_avg"] < 0.04, summary
+    assert summary["D_max"] < 0.25, summary
+    assert summary["flip_rate"] < 0.1, summary
+
+
+def test_accepts_tensors_and_trimesh(matcher, shuffled_pair, result):
+    import trimesh
+
+    source, target, _, _ = shuffled_pair
+    as_tensors = (torch.as_tensor(source.vertices), torch.as_tensor(source.faces))
+    as_trimesh = trimesh.Trimesh(target.vertices, target.faces, process=False)
+    again = matcher.match(as_tensors, as_trimesh)
+    np.testing.assert_array_equal(again.matches, result.matches)
+
+
+def test_too_few_vertices_is_a_clear_error(shuffled_pair):
+    source, target, _, _ = shuffled_pair
+    with pytest.raises(SamplingError, match="fewer than num_samples"):
+        ShapeMatcher(num_samples=source.num_vertices + 1).match(source, target)
+
+
+def test_batch_equals_one_by_one(matcher, shuffled_pair, result):
+    source, target, _, _ = shuffled_pair
+    s2, t2 = synthetic_pair(1, resolution=1)
+    small = ShapeMatcher(num_samples=N_SAMPLES, num_eigenpairs=40)
+    ps, pt = matcher.prepare(source), matcher.prepare(target)
+    # different sample counts in one batch force padding
+    ps2, pt2 = small.prepare(s2), ShapeMatcher(num_samples=60, num_eigenpairs=40).prepare(t2)
+    batch = matcher.match_batch([(ps, pt), (ps2, pt2)])
+    single = [matcher.match(ps, pt), matcher.match(ps2, pt2)]
+    for b, s in zip(batch, single):
+        np.testing.assert_array_equal(b.hard, s.hard)
+        np.testing.assert_array_equal(b.matches, s.matches)
+        # batched LAPACK calls round differently; Sinkhorn tolerance is 1e-6 relative
+        np.testing.assert_allclose(b.soft, s.soft, atol=5e-4)
+    assert batch[1].soft.shape == (N_SAMPLES, 60)
+    np.testing.assert_array_equal(batch[0].matches, result.matches)
+
+
+def test_threads_are_restored(shuffled_pair):
+    before = torch.get_num_threads()
+    source, target, _, _ = shuffled_pair
+    ShapeMatcher(num_samples=30, num_eigenpairs=20, num_threads=1, refine=False).match(
+        source, target
+    )
+    assert torch.get_num_threads() == before
+
+
+def test_refinement_and_outliers_on_exact_distances():
+    """Points on a line: refinement moves matches onto the true vertex, outliers get fixed."""
+    x = np.linspace(0, 1, 101)
+    dist_all = np.abs(x[:, None] - x[None])  # [N, N] on one shape (target = source)
+    samples = np.arange(0, 101, 10)  # 11 samples, spacing 0.1
+    dist = dist_all[samples]
+    # each source sample i matched to target sample i; refinement should keep the vertex
+    sample_map = np.arange(len(samples))
+    matches, cost, back = refine_matches(
+        dist, dist, sample_map, samples, radius_s=0.2, radius_t=0.2, scale=10.0, passes=2
+    )
+    np.testing.assert_array_equal(matches, samples)
+    np.testing.assert_array_equal(back, samples)
+    # a wrong match far away: flagged, re-assigned to the right vertex
+    wrong = matches.copy()
+    wrong[3] = 95
+    cost = np.full(len(samples), 1e-3)
+    cost[3] = 0.5
+    fixed, _, flagged, reassigned, dropped = reject_outliers(
+        dist, dist, wrong, cost, back, factor=3.0, scale=10.0, min_matched_fraction=0.9
+    )
+    assert (flagged, reassigned, dropped) == (1, 1, 0)
+    assert fixed[3] == samples[3]
