@@ -84,6 +84,21 @@ def test_file_keeps_vertex_order(tmp_path):
         np.testing.assert_allclose(mesh.vertices, v, atol=1e-6)
 
 
+def test_fast_off_reader_matches_trimesh(tmp_path, shared_data):
+    from unispec_torch.mesh.io import _read_triangle_off
+
+    path = shared_data / "camel_gallop" / "camel-gallop-07.off"
+    vertices, faces = _read_triangle_off(path)
+    reference = trimesh.load(path, process=False)
+    np.testing.assert_array_equal(vertices, reference.vertices)
+    np.testing.assert_array_equal(faces, reference.faces)
+    # layouts it does not handle fall back to trimesh with the same result
+    quad = tmp_path / "quad.off"
+    quad.write_text("OFF\n# a comment\n4 1 0\n0 0 0\n1 0 0\n1 1 0\n0 1 0\n4 0 1 2 3\n")
+    assert _read_triangle_off(quad) is None
+    assert load_mesh(quad).num_faces == 2  # trimesh triangulates the quad
+
+
 def test_missing_and_unreadable_files(tmp_path):
     with pytest.raises(MeshFileError, match="not found"):
         load_mesh(tmp_path / "nope.off")

@@ -89,20 +89,22 @@ def test_too_many_samples_and_bad_arguments(sphere, sphere_solver):
         farthest_point_sampling(sphere, 5, solver=sphere_solver, start="middle")
 
 
-def test_extremity_is_a_tip_and_pose_stable():
-    # an elongated capsule: the extremity must be near one of its two tips
-    capsule = load_mesh(trimesh.creation.capsule(height=4.0, radius=0.5, count=[24, 24]))
-    e = extremity_vertex(capsule)
-    assert abs(capsule.vertices[e, 2]) > 2.3
-    # a bent copy (same vertex order) starts at the same or the mirror tip
-    v = capsule.vertices.copy()
-    angle = 0.4 * v[:, 2]
-    bent = np.c_[v[:, 0] * np.cos(angle) - 0 * v[:, 1], v[:, 1], v[:, 2]]
-    bent_mesh = load_mesh((bent, capsule.faces))
-    e2 = extremity_vertex(bent_mesh)
-    assert np.sign(capsule.vertices[e2, 2]) == np.sign(capsule.vertices[e, 2]) or abs(
-        capsule.vertices[e2, 2]
-    ) > 2.3
+def test_extremity_is_a_tip_independent_of_vertex_order():
+    sphere = trimesh.creation.icosphere(subdivisions=4)
+    ellipsoid = load_mesh((sphere.vertices * [1.0, 0.6, 3.0], sphere.faces))
+    tip = extremity_vertex(ellipsoid)
+    assert abs(ellipsoid.vertices[tip, 2]) == pytest.approx(3.0)  # one of the two poles
+    # the same shape with shuffled vertices gives the same point (up to the mirror pole)
+    perm = np.random.default_rng(5).permutation(ellipsoid.num_vertices)
+    shuffled = load_mesh((ellipsoid.vertices[perm], np.argsort(perm)[ellipsoid.faces]))
+    assert abs(shuffled.vertices[extremity_vertex(shuffled), 2]) == pytest.approx(3.0)
+    # a bent copy (same vertex order) still starts at a pole
+    v = ellipsoid.vertices
+    angle = 0.3 * v[:, 2]
+    bent = np.c_[v[:, 0] * np.cos(angle) + v[:, 2] * np.sin(angle), v[:, 1],
+                 -v[:, 0] * np.sin(angle) + v[:, 2] * np.cos(angle)]
+    bent_tip = extremity_vertex(load_mesh((bent, ellipsoid.faces)))
+    assert abs(ellipsoid.vertices[bent_tip, 2]) > 2.9
 
 
 def test_importance_sampling_covers_area(sphere):

@@ -159,17 +159,41 @@ def _m_orthonormalize(evecs: np.ndarray, mass: np.ndarray) -> np.ndarray:
     return scipy.linalg.solve_triangular(chol, evecs.T, lower=True).T
 
 
+def _eigenvalues_below(stiffness, mass_matrix, value: float) -> int | None:
+    """Number of eigenvalues of ``L φ = λ M φ`` below ``value`` (Sylvester's law of inertia:
+    the negative pivots of ``L - value·M``); ``None`` when the factorisation pivoted off the
+    diagonal (then the count is not available)."""
+    try:
+        lu = factorize_symmetric(stiffness - value * mass_matrix)
+    except RuntimeError:
+        return None
+    if not np.array_equal(lu.perm_r, lu.perm_c):
+        return None
+    return int((lu.U.diagonal() < 0).sum())
+
+
 def _sparse_eigsh(stiffness, mass, k, sigma, mass_regularization=0.0):
     mass_used = mass * (1.0 + mass_regularization)
     mass_matrix = sp.diags(mass_used).tocsr()
     lu = factorize_symmetric(stiffness - sigma * mass_matrix)
     op_inv = sla.LinearOperator(stiffness.shape, matvec=lu.solve, dtype=np.float64)
-    # a fixed start vector makes runs reproducible; tol=0 (machine precision) because a
-    # looser tolerance was seen to miss one member of a degenerate eigenvalue multiplet
-    start = np.random.default_rng(0).standard_normal(stiffness.shape[0])
-    return sla.eigsh(
-        stiffness, k=k, M=mass_matrix, sigma=sigma, which="LM", OPinv=op_inv, v0=start
-    )
+    start = np.random.default_rng(0).standard_normal(stiffness.shape[0])  # reproducible runs
+
+    def solve(tol):
+        return sla.eigsh(
+            stiffness, k=k, M=mass_matrix, sigma=sigma, which="LM", OPinv=op_inv, v0=start,
+            tol=tol,
+        )
+
+    # tol=1e-10 is 20% faster than machine precision but Lanczos can then miss a member of
+    # a degenerate multiplet (seen on an icosphere); an inertia count detects that, and the
+    # solve is redone at machine precision
+    evals, evecs = solve(1e-10)
+    top = float(np.max(evals))
+    below = _eigenvalues_below(stiffness, mass_matrix, top + 1e-6 * abs(top - sigma))
+    if below is None or below > k:
+        evals, evecs = solve(0.0)
+    return evals, evecs
 
 
 def laplacian_eigenpairs(

@@ -61,11 +61,14 @@ def extremity_vertex(mesh: TriMesh, solver: GeodesicSolver | None = None) -> int
     sampling (started at the vertex farthest from the vertex nearest the centroid), each owning
     the area of the vertices nearest to it. ``mu`` depends only on intrinsic distances, so on
     two near-isometric poses its maximum lands on corresponding points (up to the shape's own
-    symmetries, e.g. left/right), unlike a choice by coordinates or vertex index.
+    symmetries, e.g. left/right), unlike a choice by coordinates or vertex index. As ``mu``
+    from a few bases is coarse, the result is then moved to the tip of that limb: among the
+    vertices within a fifth of the span (the distance from the ``mu`` maximum to the vertex
+    farthest from it, the "opposite end"), the one farthest from the opposite end.
 
     Args:
         mesh: :class:`TriMesh`.
-        solver: distances to use; default: Dijkstra on the edge graph (cheap: 17 sweeps of
+        solver: distances to use; default: Dijkstra on the edge graph (cheap: 19 sweeps of
             ``O(E log N)``; mu is an average, so the few-percent Dijkstra bias cancels).
 
     Returns:
@@ -96,8 +99,14 @@ def extremity_vertex(mesh: TriMesh, solver: GeodesicSolver | None = None) -> int
     owner = np.argmin(np.where(np.isfinite(base_dist), base_dist, np.inf), axis=0)
     area = np.bincount(owner[members], weights=mesh.vertex_areas[members], minlength=len(bases))
     mu = area @ np.where(np.isfinite(base_dist), base_dist, 0.0)
-    mu = np.where(labels == 0, mu, -np.inf)
-    return int(np.argmax(mu))
+    candidate = int(np.argmax(np.where(labels == 0, mu, -np.inf)))
+    # mu from a few bases is coarse near its maximum: move to the tip of that limb, the
+    # vertex within a fifth of the span that is farthest from the opposite end of the shape
+    from_candidate = dist([candidate])[0]
+    opposite = int(np.argmax(_finite_max(from_candidate)))
+    from_opposite = dist([opposite])[0]
+    limb = from_candidate <= 0.2 * from_candidate[opposite]
+    return int(np.argmax(np.where(limb & (labels == 0), from_opposite, -np.inf)))
 
 
 def farthest_point_sampling(

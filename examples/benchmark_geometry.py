@@ -1,0 +1,184 @@
+"""Benchmark of the per-mesh geometry core: load, Laplacian, eigenpairs, geodesics, FPS.
+
+Every mesh runs in its own subprocess (so peak memory is per mesh) with the thread counts set
+before numpy is imported. Each stage is timed ``--runs`` times and the median is printed;
+peak memory is measured in one extra run: ``tracemalloc`` (numpy / Python allocations) and
+the subprocess's ``ru_maxrss`` (everything, including the interpreter and imported libraries).
+
+Stages (seconds):
+
+- ``load``: :func:`load_mesh` (read, validate, repair, orient).
+- ``laplacian``: robust Laplacian + lumped mass.
+- ``eig``: ``--k`` eigenpairs (shift-invert Lanczos).
+- ``solver``: :class:`GeodesicSolver` precomputation (heat method).
+- ``geod``: distances from ``--samples`` random sources (``solver.distances``).
+- ``fps``: ``--samples``-point farthest-point sampling from the extremity; it returns the
+  distances from its samples, i.e. the same amount of geodesic work as ``geod``.
+- ``pipeline``: load + laplacian + eig + solver + fps, what a caller needing operators,
+  samples and the samples' distance fields pays (``geod`` is then not needed).
+
+Run::
+
+    python examples/benchmark_geometry.py                # the three shared meshes, 3 runs
+    python examples/benchmark_geometry.py --runs 5 --threads 2 path/to/mesh.off
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+DEFAULT_MESHES = [
+    "camel_gallop/camel-gallop-01.off",
+    "tosca/cat0.off",
+    "tosca/michael1.off",
+]
+STAGES = ["load", "laplacian", "eig", "solver", "geod", "fps"]
+
+
+def _worker(path: str, runs: int, k: int, samples: int, threads: int) -> dict:
+    import resource
+    import statistics
+    import time
+    import tracemalloc
+    import warnings
+
+    import numpy as np
+    import torch
+
+    torch.set_num_threads(threads)
+    sys.path.insert(0, str(REPO))
+    import trimesh  # noqa: F401  (imported once up front: not part of the load timing)
+
+    from unispec_torch.mesh import (
+        GeodesicSolver,
+        MeshRepairWarning,
+        connected_components,
+        farthest_point_sampling,
+        laplacian,
+        laplacian_eigenpairs,
+        load_mesh,
+    )
+
+    warnings.simplefilter("ignore", MeshRepairWarning)
+
+    def one_run() -> tuple[dict, object]:
+        times = {}
+        t = time.perf_counter()
+        mesh = load_mesh(path)
+        times["load"] = time.perf_counter() - t
+        t = time.perf_counter()
+        L, mass = laplacian(mesh, method="robust")
+        times["laplacian"] = time.perf_counter() - t
+        t = time.perf_counter()
+        _, labels = connected_components(mesh)
+        evals, evecs = laplacian_eigenpairs(L, mass, k, component_labels=labels)
+        times["eig"] = time.perf_counter() - t
+        t = time.perf_counter()
+        solver = GeodesicSolver(mesh)
+        times["solver"] = time.perf_counter() - t
+        sources = np.random.default_rng(0).choice(mesh.num_vertices, samples, replace=False)
+        t = time.perf_counter()
+        dist = solver.distances(sources)
+        times["geod"] = time.perf_counter() - t
+        del dist
+        t = time.perf_counter()
+        _, fps_dist = farthest_point_sampling(mesh, samples, solver=solver)
+        times["fps"] = time.perf_counter() - t
+        assert np.isfinite(fps_dist).all() and np.isfinite(evecs).all()
+        return times, mesh
+
+    all_times = []
+    for _ in range(runs):
+        times, mesh = one_run()
+        all_times.append(times)
+    tracemalloc.start()
+    one_run()
+    _, traced_peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    median = {stage: statistics.median(t[stage] for t in all_times) for stage in STAGES}
+    median["pipeline"] = sum(median[s] for s in ("load", "laplacian", "eig", "solver", "fps"))
+    median["all"] = sum(median[s] for s in STAGES)
+    return {
+        "mesh": Path(path).stem,
+        "vertices": mesh.num_vertices,
+        "faces": mesh.num_faces,
+        "median": median,
+        "spread": {
+            stage: [min(t[stage] for t in all_times), max(t[stage] for t in all_times)]
+            for stage in STAGES
+        },
+        "tracemalloc_peak_mib": traced_peak / 2**20,
+        "maxrss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+        "backend": GeodesicSolver(mesh).backend,
+    }
+
+
+def _run_subprocess(path: Path, args) -> dict:
+    env = dict(os.environ)
+    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+        env[var] = str(args.threads)
+    command = [
+        sys.executable,
+        __file__,
+        "--worker",
+        str(path),
+        "--runs",
+        str(args.runs),
+        "--k",
+        str(args.k),
+        "--samples",
+        str(args.samples),
+        "--threads",
+        str(args.threads),
+    ]
+    out = subprocess.run(command, env=env, capture_output=True, text=True, check=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("meshes", nargs="*", help="mesh files (default: the shared meshes)")
+    parser.add_argument("--data", default=str(REPO.parent / "shared" / "data"))
+    parser.add_argument("--runs", type=int, default=3)
+    parser.add_argument("--k", type=int, default=100)
+    parser.add_argument("--samples", type=int, default=200)
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--json", action="store_true", help="also print the raw results")
+    parser.add_argument("--worker", help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    if args.worker:
+        print(json.dumps(_worker(args.worker, args.runs, args.k, args.samples, args.threads)))
+        return
+    paths = [Path(p) for p in args.meshes] or [Path(args.data) / m for m in DEFAULT_MESHES]
+    missing = [str(p) for p in paths if not p.is_file()]
+    if missing:
+        sys.exit(f"missing mesh files: {missing}")
+    print(
+        f"geometry benchmark: medians of {args.runs} runs, k={args.k}, {args.samples} samples, "
+        f"{args.threads} threads (seconds; memory in MiB)"
+    )
+    header = ["mesh", "N"] + STAGES + ["pipeline", "all", "tracemalloc", "maxrss"]
+    print("| " + " | ".join(header) + " |")
+    print("|" + "---|" * len(header))
+    results = []
+    for path in paths:
+        r = _run_subprocess(path, args)
+        results.append(r)
+        m = r["median"]
+        row = [r["mesh"], f"{r['vertices']:,}"] + [f"{m[s]:.2f}" for s in STAGES]
+        row += [f"{m['pipeline']:.2f}", f"{m['all']:.2f}"]
+        row += [f"{r['tracemalloc_peak_mib']:.0f}", f"{r['maxrss_mib']:.0f}"]
+        print("| " + " | ".join(row) + " |", flush=True)
+    print("heat backends: " + ", ".join(f"{r['mesh']}={r['backend']}" for r in results))
+    if args.json:
+        print(json.dumps(results, indent=1))
+
+
+if __name__ == "__main__":
+    main()
