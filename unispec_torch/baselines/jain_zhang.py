@@ -19,6 +19,7 @@ target norm folded in as an extra column) followed by one ``amin``.
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 import warnings
@@ -40,7 +41,7 @@ from unispec_torch.functional import embedding_cost, hard_assignment
 _DEFAULT_CHUNK_ELEMENTS = 1 << 23
 # The fused kernel materialises nothing of size n*m, so its chunks can be larger.
 _COMPILED_CHUNK_ELEMENTS = 1 << 24
-_COMPILE_MIN_WORK = 1 << 26
+_COMPILE_MIN_WORK = 1 << 30
 
 
 @dataclass
@@ -111,6 +112,12 @@ def alignment_candidates(
     """
     if not isinstance(k, int) or not 1 <= k <= 8:
         raise ConfigError(f"alignment dimension k must be an int in 1..8, got {k!r}")
+    return tuple(t.clone() for t in _cached_candidates(k, dtype, torch.device(device or "cpu")))
+
+
+@functools.lru_cache(maxsize=32)
+def _cached_candidates(k: int, dtype: torch.dtype, device: torch.device):
+    """The candidate tensors of :func:`alignment_candidates`, built once (do not modify)."""
     perms = torch.tensor(list(itertools.permutations(range(k))), dtype=torch.long, device=device)
     codes = torch.arange(1 << k, device=device)
     bits = (codes[:, None] >> torch.arange(k, device=device)) & 1
@@ -211,8 +218,8 @@ def chamfer_alignment_costs(
             ``torch.compile``-fused distance-and-min kernel that evaluates the candidates
             ``(pi, s)`` and ``(pi, -s)`` in one pass; default candidate set only, falls back
             to eager with a warning where compiling fails) or ``"auto"`` (compiled once the
-            search has at least ``2^26`` distance entries, where the one-off compile of about
-            10-20 s pays for itself).
+            search has at least ``2^30`` distance entries, where the one-off compile of about
+            10-35 s, once per process and k, pays for itself: k = 6 from about 150 samples).
 
     Returns:
         ``[B, C]`` costs, dtype of the embeddings.
@@ -223,30 +230,47 @@ def chamfer_alignment_costs(
         >>> int(costs.argmin()), costs.shape
         (0, torch.Size([1, 48]))
     """
+    mask_s, mask_t = _check_embeddings(embedding_s, embedding_t, mask_s, mask_t)
+    k = embedding_s.shape[-1]
+    if transforms is not None:
+        if transforms.dim() != 3 or tuple(transforms.shape[1:]) != (k, k):
+            raise TensorError(
+                f"transforms must have shape [C, {k}, {k}], got {tuple(transforms.shape)}"
+            )
+        transforms = transforms.to(embedding_s)
+    return _candidate_costs(
+        embedding_s, embedding_t, mask_s, mask_t, transforms, chunk_size, backend
+    )
+
+
+def _check_embeddings(embedding_s, embedding_t, mask_s, mask_t) -> tuple[Tensor, Tensor]:
     mask_s = check_points("embedding_s", embedding_s, mask_s)
     mask_t = check_points("embedding_t", embedding_t, mask_t)
     check_pair(embedding_s, embedding_t, ("embedding_s", "embedding_t"))
     k = embedding_s.shape[-1]
     if embedding_t.shape[-1] != k:
         raise TensorError(f"embeddings have different dimensions: {k} vs {embedding_t.shape[-1]}")
-    default_set = transforms is None
-    if default_set:
-        transforms = alignment_candidates(k, dtype=embedding_s.dtype, device=embedding_s.device)[0]
-    elif transforms.dim() != 3 or tuple(transforms.shape[1:]) != (k, k):
-        raise TensorError(
-            f"transforms must have shape [C, {k}, {k}], got {tuple(transforms.shape)}"
-        )
-    transforms = transforms.to(embedding_s)
-    batch, n, _ = embedding_s.shape
-    m = embedding_t.shape[1]
+    if not 1 <= k <= 8:
+        raise ConfigError(f"alignment dimension k must be in 1..8, got {k}")
+    return mask_s, mask_t
+
+
+def _candidate_costs(embedding_s, embedding_t, mask_s, mask_t, transforms, chunk_size, backend):
+    """:func:`chamfer_alignment_costs` after validation (``transforms`` None = default set)."""
     if chunk_size is not None and chunk_size < 1:
         raise ConfigError(f"chunk_size must be >= 1, got {chunk_size}")
-
+    if backend not in ("auto", "eager", "compiled"):
+        raise ConfigError(f"backend must be 'auto', 'eager' or 'compiled', got {backend!r}")
+    default_set = transforms is None
+    if default_set:
+        transforms = _cached_candidates(
+            embedding_s.shape[-1], embedding_s.dtype, embedding_s.device
+        )[0]
+    batch, n, _ = embedding_s.shape
+    m = embedding_t.shape[1]
     source = torch.where(mask_s[:, :, None], embedding_s, torch.zeros((), dtype=embedding_s.dtype))
     target = torch.where(mask_t[:, :, None], embedding_t, torch.zeros((), dtype=embedding_t.dtype))
     work = transforms.shape[0] * batch * n * m
-    if backend not in ("auto", "eager", "compiled"):
-        raise ConfigError(f"backend must be 'auto', 'eager' or 'compiled', got {backend!r}")
     use_compiled = backend == "compiled" or (backend == "auto" and work >= _COMPILE_MIN_WORK)
     if use_compiled and default_set:
         kernel = _compiled_kernel()
@@ -378,21 +402,11 @@ def brute_force_alignment(
         >>> torch.allclose(res.aligned_t, e, atol=1e-5)
         True
     """
-    mask_s = check_points("embedding_s", embedding_s, mask_s)
-    mask_t = check_points("embedding_t", embedding_t, mask_t)
-    k = embedding_s.shape[-1]
-    transforms, signs, perms = alignment_candidates(
-        k, dtype=embedding_s.dtype, device=embedding_s.device
+    mask_s, mask_t = _check_embeddings(embedding_s, embedding_t, mask_s, mask_t)
+    transforms, signs, perms = _cached_candidates(
+        embedding_s.shape[-1], embedding_s.dtype, embedding_s.device
     )
-    costs = chamfer_alignment_costs(
-        embedding_s,
-        embedding_t,
-        mask_s=mask_s,
-        mask_t=mask_t,
-        transforms=None,  # the default set: lets the paired compiled kernel run
-        chunk_size=chunk_size,
-        backend=backend,
-    )
+    costs = _candidate_costs(embedding_s, embedding_t, mask_s, mask_t, None, chunk_size, backend)
     best_cost, best = costs.min(dim=1)
     transform = transforms[best]  # [B, k, k]
     aligned = torch.matmul(embedding_t, transform.transpose(1, 2))
