@@ -203,7 +203,8 @@ class LearnedFeatureCorrespondence(nn.Module):
         feature_net: maps ``(x [B,N,C], evals, evecs, mass)`` to ``[B, N, C_out]``
             (default :class:`SpectralFeatureNet` with ``in_channels=16``).
         correspondence: the correspondence layer (default
-            ``UnifiedSpectralCorrespondence()`` with its defaults).
+            ``UnifiedSpectralCorrespondence()`` with its defaults; for training pass one with
+            ``hard=False``: the exact assignment runs on the CPU and has no gradient).
 
     Forward:
         ``batch`` (:class:`~unispec_torch.data.PairBatch` with ``hks``, ``evals``, ``evecs``,
@@ -228,7 +229,7 @@ class LearnedFeatureCorrespondence(nn.Module):
         per_vertex = self.feature_net(side.hks, side.evals, side.evecs, side.mass)
         return side.gather_samples(per_vertex)
 
-    def forward(self, batch, **kwargs):
+    def forward(self, batch):
         source, target = batch.source, batch.target
         return self.correspondence(
             self.sample_features(source),
@@ -237,12 +238,31 @@ class LearnedFeatureCorrespondence(nn.Module):
             target.sample_dist,
             mask_s=source.sample_mask,
             mask_t=target.sample_mask,
-            **kwargs,
         )
 
 
-def correspondence_loss(result, batch) -> Tensor:
+def correspondence_loss(result, batch, *, symmetric: bool = False) -> Tensor:
     """:func:`expected_geodesic_error` of ``result.soft`` against ``batch``'s ground truth,
-    normalised by the targets' geodesic diameters."""
+    normalised by the targets' geodesic diameters.
+
+    With ``symmetric=True`` (and ``sym`` maps in the batch) each pair's loss is the smaller of
+    the loss against the ground truth and against its mirror image: intrinsic features
+    cannot tell left from right on a symmetric shape (that is the anchors' job), and the
+    mirror-blind loss would spend the network's capacity on an ambiguity it cannot resolve.
+    """
+    scale = batch.target_diameter()
     gt_dist, mask = batch.ground_truth_distances()
-    return expected_geodesic_error(result.soft, gt_dist, mask, batch.target_diameter())
+    rows = result.soft / result.soft.sum(-1, keepdim=True).clamp_min(1e-12)
+    per_sample = (rows * gt_dist).sum(-1) / scale.view(-1, 1)
+    if symmetric:
+        sym_dist, sym_mask = batch.ground_truth_distances(mirrored=True)
+        per_sample_sym = (rows * sym_dist).sum(-1) / scale.view(-1, 1)
+        count = mask.sum(-1).clamp_min(1)
+        direct = (per_sample * mask).sum(-1) / count
+        mirrored = (per_sample_sym * sym_mask).sum(-1) / sym_mask.sum(-1).clamp_min(1)
+        per_pair = torch.where(sym_mask.any(-1), torch.minimum(direct, mirrored), direct)
+        valid = mask.any(-1)
+        if not bool(valid.any()):
+            raise TensorError("no source sample has ground truth")
+        return per_pair[valid].mean()
+    return expected_geodesic_error(result.soft, gt_dist, mask, scale)

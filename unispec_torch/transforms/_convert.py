@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import weakref
+
 import numpy as np
 import torch
 from torch_geometric.data import Data
@@ -46,6 +48,11 @@ def data_to_mesh(data: Data, transform: str = "transform"):
     from unispec_torch.mesh import load_mesh
 
     check_mesh_data(data, transform)
+    # a Compose of transforms asks for the same mesh several times: validate it once
+    key = (_tensor_key(data.pos), _tensor_key(data.face))
+    for cached_key, cached_mesh in _RECENT:
+        if _same_key(cached_key, key):
+            return cached_mesh
     vertices = data.pos.detach().cpu().double().numpy()
     faces = data.face.detach().cpu().long().numpy().T.copy()
     mesh = load_mesh((vertices, faces))
@@ -54,7 +61,21 @@ def data_to_mesh(data: Data, transform: str = "transform"):
             f"{transform}: the mesh changed from {len(vertices)} to {mesh.num_vertices} vertices "
             "while loading; load it with unispec_torch.mesh.load_mesh and mesh_to_data first"
         )
+    _RECENT.insert(0, (key, mesh))
+    del _RECENT[4:]
     return mesh
+
+
+# (weak reference, in-place version counter) of pos and face -> the TriMesh made from them
+_RECENT: list = []
+
+
+def _tensor_key(tensor: torch.Tensor):
+    return weakref.ref(tensor), tensor._version
+
+
+def _same_key(a, b) -> bool:
+    return all(x[0]() is not None and x[0]() is y[0]() and x[1] == y[1] for x, y in zip(a, b))
 
 
 def mesh_to_data(mesh, **attributes) -> Data:
