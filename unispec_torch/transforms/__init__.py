@@ -15,6 +15,7 @@ and composes with :class:`torch_geometric.transforms.Compose`::
 from unispec_torch.transforms._convert import data_to_mesh, mesh_to_data
 from unispec_torch.transforms.compute_operators import ComputeOperators
 from unispec_torch.transforms.heat_kernel_signature import HeatKernelSignature
+from unispec_torch.transforms.pair_anchors import PairAnchors
 from unispec_torch.transforms.sample_geodesics import SampleGeodesics
 from unispec_torch.transforms.sample_points import SamplePoints
 
@@ -23,6 +24,7 @@ __all__ = [
     "HeatKernelSignature",
     "SamplePoints",
     "SampleGeodesics",
+    "PairAnchors",
     "data_to_mesh",
     "mesh_to_data",
 ]
