@@ -40,7 +40,8 @@ def test_paper_sigma_underflows_without_nan():
     behaviour); this warns, and SLH + embedding stay finite."""
     rng = np.random.default_rng(1)
     x = torch.tensor(rng.uniform(0, 1, (1, 30, 6)), dtype=torch.float32)
-    y = x + 0.05 * torch.tensor(rng.standard_normal((1, 30, 6)), dtype=torch.float32)
+    noise = torch.tensor(rng.standard_normal((1, 30, 6)), dtype=torch.float32)
+    y = x + noise * torch.where(torch.arange(30) < 15, 0.05, 0.002).view(1, 30, 1)
     with pytest.warns(RuntimeWarning, match="entirely zero"):
         r_tilde = F.gaussian_affinity(x, y, 0.005)
     assert (r_tilde.amax(-1) == 0).any()
@@ -50,6 +51,7 @@ def test_paper_sigma_underflows_without_nan():
         d = torch.cdist(x, x)
         P = F.spatial_affinity(d, 0.005)
         U_s, U_t, evals = F.unified_spectral_embedding(P, P, r, dim=3, balance=False)
+    assert (P == 0).all()  # w_S = 0.005: the spatial affinity is numerically the identity
     assert torch.isfinite(r).all() and torch.isfinite(U_s).all() and torch.isfinite(evals).all()
 
 

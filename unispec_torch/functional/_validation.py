@@ -151,6 +151,18 @@ def zero_padding(x: Tensor, mask: Tensor) -> Tensor:
     return x.masked_fill(~mask, 0.0)
 
 
+def flush_tiny(x: Tensor, scale: Tensor | float = 1.0) -> Tensor:
+    """Set entries with ``|x| < eps^2 * scale`` to 0 (``eps`` of the dtype).
+
+    Such entries are far below the rounding error of any sum they enter, but Gaussian
+    tails reach the subnormal range, where LAPACK (eigh, svd) and matrix products run
+    10-100x slower on x86. Removing them perturbs a matrix by less than the solvers'
+    own backward error. Exact zeros are left alone so that their gradient still flows.
+    """
+    eps = torch.finfo(x.dtype).eps
+    return x.masked_fill((x.abs() < (eps * eps) * scale) & (x != 0), 0.0)
+
+
 def pair_mask(mask_x: Tensor, mask_y: Tensor) -> Tensor:
     """Outer product of two bool masks: ``[B, n] x [B, m] -> [B, n, m]``."""
     return mask_x.unsqueeze(-1) & mask_y.unsqueeze(-2)

@@ -20,6 +20,7 @@ from unispec_torch.functional._validation import (
     check_mask,
     check_same_device,
     check_shape,
+    flush_tiny,
     masked_lower_median,
     pair_mask,
     zero_padding,
@@ -124,9 +125,11 @@ def gaussian_affinity(
     """Gaussian affinity ``R~_ij = exp(-||x_i - y_j||^2 / (2 sigma^2))`` (paper section 6.2).
 
     Computed directly as ``exp`` of a non-positive exponent: it never overflows and never
-    makes NaN. For ``sigma`` much smaller than the signature spacing (the paper's
-    ``sigma = 0.005``) entries underflow to exactly 0, possibly whole rows; that is the
-    literal paper behaviour and is kept (reproducible as the ``paper`` preset). Such rows
+    makes NaN. Entries below ``eps^2`` of the dtype (5e-32 in float64, 1.4e-14 in float32)
+    are set to 0 (they are below rounding in every later sum, and subnormal tails slow
+    LAPACK down 10-100x). For ``sigma`` much smaller than the signature spacing (the
+    paper's ``sigma = 0.005``) entries vanish, possibly whole rows; that is the literal
+    paper behaviour and is kept (reproducible as the ``paper`` preset). Such rows
     are reported with a :class:`RuntimeWarning` (``warn_empty``) and later give zero rows of
     ``R`` (isolated nodes, handled by :func:`unified_spectral_embedding`).
 
@@ -149,6 +152,7 @@ def gaussian_affinity(
     sigma = as_batch_scalar(sigma, "sigma", B, x)
     d2 = pairwise_sq_distances(x, y, mask_x, mask_y)
     affinity = torch.exp(-d2 / (2.0 * sigma.view(B, 1, 1) ** 2)) * pair_mask(mask_x, mask_y)
+    affinity = flush_tiny(affinity)
     if warn_empty:
         _warn_empty_rows(affinity, mask_x, mask_y, "gaussian_affinity")
     return affinity
@@ -211,7 +215,7 @@ def spatial_affinity(
     d = distances.masked_fill(~valid, 0.0)
     eye = torch.eye(n, dtype=torch.bool, device=distances.device)
     keep = valid & ~eye
-    return torch.exp(-(d * d) / (2.0 * sigma * sigma)).masked_fill(~keep, 0.0)
+    return flush_tiny(torch.exp(-(d * d) / (2.0 * sigma * sigma))).masked_fill(~keep, 0.0)
 
 
 class _PolarFactor(torch.autograd.Function):
@@ -303,6 +307,7 @@ def slh_orthogonalize(
     # an all-zero matrix has no polar factor: keep those items at 0 instead of 0/0
     nonzero = x.abs().amax((1, 2)) > 0
     x = torch.where(nonzero.view(B, 1, 1), x, torch.eye(n, m, dtype=x.dtype, device=x.device))
+    x = flush_tiny(x, x.detach().abs().amax((1, 2), keepdim=True))
     r = polar_factor(x, rtol=rtol)
     r = r * (valid & nonzero.view(B, 1, 1))
     return r.clamp_min(0.0) if clip else r

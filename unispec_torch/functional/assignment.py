@@ -4,8 +4,6 @@ linear assignment) correspondences between the two shapes' samples.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import torch
 from scipy.optimize import linear_sum_assignment
@@ -15,6 +13,7 @@ from unispec_torch.errors import SolverError, TensorError
 from unispec_torch.functional._validation import (
     check_float,
     check_mask,
+    flush_tiny,
     pair_mask,
 )
 from unispec_torch.functional.affinity import _check_pair, pairwise_sq_distances
@@ -79,62 +78,71 @@ def _sinkhorn_potentials(
     max_iter: int,
     tol: float,
     block: int = 10,
+    anneal_block: int = 3,
 ) -> tuple[Tensor, Tensor, int]:
-    """Potentials ``f, g`` with ``P = exp(f_i + g_j - C_ij)`` having marginals ``a, b``.
+    """Potentials ``f, g`` with ``P = exp((f_i + g_j - C_ij) / eps)``, ``eps -> 1``, having
+    marginals ``a, b``.
 
     Stabilised scaling (Schmitzer 2019) with epsilon scaling: blocks of cheap
     matrix-vector scaling iterations whose factors are absorbed into the log potentials
-    after every block, so the kernel never under- or overflows, at a temperature that
-    starts at the cost range and halves every block down to 1 (warm starts make the
-    final, sharp problem converge in far fewer iterations). Falls back to log-domain
-    steps if a block produced a non-finite factor.
+    after every block (the kernel never under- or overflows), at a temperature that starts
+    at each pair's cost range and halves every ``anneal_block`` iterations down to 1 (warm
+    starts make the sharp problem converge in far fewer iterations). Everything is per
+    pair: a pair stops changing once its row marginals are within ``tol``, so a pair gives
+    the same result alone or in any batch. A block that produced a non-finite factor is
+    redone in the log domain.
     """
+    B = C.shape[0]
     Cm = C.masked_fill(~valid, torch.inf)
     a, b = log_a.exp() * row_valid, log_b.exp() * col_valid
-    span = float(C.masked_fill(~valid, 0.0).abs().amax()) if C.numel() else 1.0
-    eps = max(span, 1.0)
-    f = torch.zeros_like(log_a)
-    g = torch.zeros_like(log_b)
+    span = C.masked_fill(~valid, 0.0).abs().amax((1, 2)).clamp_min(1.0)
+    max_halvings = min(60, max(0, (max_iter // 2) // anneal_block))
+    eps = torch.minimum(span, torch.full_like(span, 2.0**max_halvings)).view(B, 1, 1)
+    eps_row = eps.view(B, 1)
+    f = torch.where(row_valid, eps_row * (log_a - _log_sum_exp(-Cm / eps, -1)), 0.0)
+    g = torch.where(
+        col_valid, eps_row * (log_b - _log_sum_exp((f.unsqueeze(-1) - Cm) / eps, -2)), 0.0
+    )
+    running = torch.ones(B, dtype=torch.bool, device=C.device)
     tiny = torch.finfo(C.dtype).tiny
-    # annealing: halve eps per short block, using at most half of the iteration budget
-    halvings = max(0, math.ceil(math.log2(eps)))
-    anneal_block = max(1, min(block // 2, (max_iter // 2) // max(halvings, 1)))
-    if halvings * anneal_block > max_iter // 2:
-        eps = 2.0 ** ((max_iter // 2) // anneal_block)
-    done = 0
-    while done < max_iter:
-        # potentials f, g are in cost units: P = exp((f_i + g_j - C_ij) / eps)
-        if done == 0:  # exact log-domain start at the first temperature
-            f = torch.where(row_valid, eps * (log_a - _log_sum_exp(-Cm / eps, -1)), 0.0)
-            g = torch.where(
-                col_valid, eps * (log_b - _log_sum_exp((f.unsqueeze(-1) - Cm) / eps, -2)), 0.0
-            )
-        K = torch.exp((f.unsqueeze(-1) + g.unsqueeze(-2) - Cm) / eps)
+    done = 1
+    while done < max_iter and bool(running.any()):
+        annealing = eps.view(B) > 1.0
+        steps = min(anneal_block if bool(annealing.any()) else block, max_iter - done)
+        K = flush_tiny(torch.exp((f.unsqueeze(-1) + g.unsqueeze(-2) - Cm) / eps))
         u = torch.ones_like(f)
         v = torch.ones_like(g)
-        steps = min(block if eps <= 1.0 else anneal_block, max_iter - done)
         for _ in range(steps):
             u = torch.where(row_valid, a / (K @ v.unsqueeze(-1)).squeeze(-1).clamp_min(tiny), 1.0)
             v = torch.where(col_valid, b / (u.unsqueeze(-2) @ K).squeeze(-2).clamp_min(tiny), 1.0)
         done += steps
-        if bool(torch.isfinite(u).all() and torch.isfinite(v).all() and (u > 0).all()):
-            row_err = (u * (K @ v.unsqueeze(-1)).squeeze(-1) - a).abs()
-            f = f + eps * torch.log(u)
-            g = g + eps * torch.log(v)
-        else:  # rare: redo this block in the log domain
+        bad = ~(torch.isfinite(u).all(-1) & torch.isfinite(v).all(-1) & (u > 0).all(-1))
+        row_err = (u * (K @ v.unsqueeze(-1)).squeeze(-1) - a).abs()
+        f_new = f + eps_row * torch.log(u)
+        g_new = g + eps_row * torch.log(v)
+        if bool(bad.any()):  # rare: redo this block in the log domain for those pairs
+            fl, gl = f, g
             for _ in range(steps):
-                f = torch.where(
-                    row_valid, eps * (log_a - _log_sum_exp((g.unsqueeze(-2) - Cm) / eps, -1)), 0.0
+                fl = torch.where(
+                    row_valid,
+                    eps_row * (log_a - _log_sum_exp((gl.unsqueeze(-2) - Cm) / eps, -1)),
+                    0.0,
                 )
-                g = torch.where(
-                    col_valid, eps * (log_b - _log_sum_exp((f.unsqueeze(-1) - Cm) / eps, -2)), 0.0
+                gl = torch.where(
+                    col_valid,
+                    eps_row * (log_b - _log_sum_exp((fl.unsqueeze(-1) - Cm) / eps, -2)),
+                    0.0,
                 )
-            plan = torch.exp((f.unsqueeze(-1) + g.unsqueeze(-2) - Cm) / eps)
-            row_err = (plan.sum(-1) - a).abs()
-        if eps > 1.0:
-            eps = max(eps / 2.0, 1.0)
-        elif float(row_err.masked_fill(~row_valid, 0.0).amax()) <= tol:
-            break
+            plan = torch.exp((fl.unsqueeze(-1) + gl.unsqueeze(-2) - Cm) / eps)
+            f_new = torch.where(bad.view(B, 1), fl, f_new)
+            g_new = torch.where(bad.view(B, 1), gl, g_new)
+            row_err = torch.where(bad.view(B, 1), (plan.sum(-1) - a).abs(), row_err)
+        f = torch.where(running.view(B, 1), f_new, f)
+        g = torch.where(running.view(B, 1), g_new, g)
+        converged = ~annealing & (row_err.masked_fill(~row_valid, 0.0).amax(-1) <= tol)
+        running = running & ~converged
+        eps = torch.where(running.view(B, 1, 1), (eps / 2.0).clamp_min(1.0), eps)
+        eps_row = eps.view(B, 1)
     return f, g, done
 
 

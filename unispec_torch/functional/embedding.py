@@ -19,6 +19,7 @@ from unispec_torch.functional._validation import (
     check_mask,
     check_same_device,
     check_shape,
+    flush_tiny,
     pair_mask,
 )
 from unispec_torch.functional.affinity import balance as coupling_balance
@@ -195,7 +196,7 @@ def unified_spectral_embedding(
     d_inv_sqrt = torch.where(active, safe_degree.rsqrt(), torch.zeros_like(degree))
     normalized = d_inv_sqrt.unsqueeze(-1) * A * d_inv_sqrt.unsqueeze(-2)
     diagonal = torch.where(active, 1.0, _PARKED_EIGENVALUE).to(A.dtype)
-    L = torch.diag_embed(diagonal) - normalized * pair_mask(active, active)
+    L = torch.diag_embed(diagonal) - flush_tiny(normalized) * pair_mask(active, active)
     tol = default_trivial_tol(A.dtype) if trivial_tol is None else trivial_tol
     if gap_tol is None:
         gap_tol = 64.0 * torch.finfo(A.dtype).eps
