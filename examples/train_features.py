@@ -56,6 +56,7 @@ from unispec_torch.nn import UnifiedSpectralCorrespondence  # noqa: E402
 from unispec_torch.transforms import (  # noqa: E402
     ComputeOperators,
     HeatKernelSignature,
+    PairAnchors,
     SampleGeodesics,
     SamplePoints,
     mesh_to_data,
@@ -211,9 +212,9 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     torch.manual_seed(args.seed)
-    epochs = args.epochs or (30 if args.long else 8)
+    epochs = args.epochs or (30 if args.long else 6)
     num_samples = args.num_samples or (200 if args.long else 100)
-    num_synthetic = 64 if args.long else 24
+    num_synthetic = 64 if args.long else 16
     cat_seeds = [0, 1, 2] if args.long else [0, 1]
     os.makedirs(args.output, exist_ok=True)
     warnings.filterwarnings("ignore", category=RuntimeWarning, module="unispec_torch")
@@ -231,6 +232,9 @@ def main() -> None:
     test = family_pairs(michael, pre, cross_only=True)
     if args.full_michael:
         test.append(full_resolution_pair("michael1", "michael2", "michael", pre))
+    # orientation-consistent anchors (from the HKS) for the rows with the geodesic field
+    anchors = PairAnchors(cache=args.cache)
+    test = [anchors(pair) for pair in test]
     print(f"data: {len(train)} synthetic + {len(train_cat)} cat training pairs, {len(val)} "
           f"validation, {len(test)} michael test pairs, {num_samples} samples "
           f"(prepared in {time.perf_counter() - t0:.0f} s)")
@@ -287,19 +291,27 @@ def main() -> None:
           + (f", cat remeshed (~3K vertices) median {np.median(cat_steps):.2f} s"
              if cat_steps else ""))
 
-    print("\nheld-out test: TOSCA michael (never seen in training), same layer, hard assignment")
+    print("\nheld-out test: TOSCA michael (never seen in training), same layer, hard assignment;"
+          " D_avg/D_max/floor in units of the target's geodesic diameter")
     header = (f"{'features':<16}{'pairs':>6}{'D_avg':>8}{'D_max':>8}{'floor':>8}"
               f"{'ratio':>8}{'AUC':>7}{'AUC sym':>9}{'flips':>7}")
     print(header)
     table = {}
-    for label, evaluator in (("plain HKS", baseline), ("learned", learned_eval)):
+    evaluators = (
+        ("plain HKS", baseline),
+        ("learned", learned_eval),
+        # the paper's f = [h; lambda y] with the anchors' geodesic field, lambda as the matcher
+        ("HKS + field", LearnedFeatureCorrespondence(PlainHKS(), eval_layer, field_weight=3.0)),
+        ("learned + field", LearnedFeatureCorrespondence(net, eval_layer, field_weight=3.0)),
+    )
+    for label, evaluator in evaluators:
         rows = evaluate(evaluator, test, 4)
         table[label] = rows
         r = mean_row(rows)
         print(f"{label:<16}{len(rows):>6}{r['D_avg']:>8.4f}{r['D_max']:>8.3f}{r['floor']:>8.4f}"
               f"{r['floor_ratio']:>8.2f}{r['auc']:>7.3f}{r['auc_sym']:>9.3f}"
               f"{r['flip_rate']:>7.2f}")
-    print("per pair (floor ratio / AUC): " + "; ".join(
+    print("per pair (floor ratio / AUC), features only: " + "; ".join(
         f"{a['name']}: HKS {a['floor_ratio']:.2f}/{a['auc']:.3f}, learned "
         f"{b['floor_ratio']:.2f}/{b['auc']:.3f}"
         for a, b in zip(table["plain HKS"], table["learned"])))

@@ -160,3 +160,20 @@ def test_training_steps_lower_the_loss(batch):
         losses.append(loss.item())
     assert np.isfinite(losses).all()
     assert min(losses[-5:]) < losses[0]
+
+
+def test_anchor_field_is_gathered_from_the_sample_tables(batch):
+    side = batch.source
+    # pretend the first three samples are anchors on both sides (identity ground truth)
+    side.anchor_index = side.sample_index[:, :3].clone()
+    side.anchor_mask = torch.ones_like(side.anchor_index, dtype=torch.bool)
+    field = LearnedFeatureCorrespondence.anchor_field(side)
+    d_max = side.sample_dist.flatten(1).amax(-1)
+    expected = side.sample_dist[:, :, :3] / d_max[:, None, None]
+    for b in range(batch.batch_size):
+        for a in range(3):
+            column = side.sample_vertex_dist[b, :, int(side.anchor_index[b, a])] / d_max[b]
+            torch.testing.assert_close(field[b, :, a], column * side.sample_mask[b])
+    # heat-method distances are symmetrised in sample_dist, not in the [n, N] table
+    torch.testing.assert_close(field * side.sample_mask[..., None], expected, atol=4e-2, rtol=0)
+    side.anchor_index = side.anchor_mask = None

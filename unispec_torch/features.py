@@ -202,6 +202,9 @@ class LearnedFeatureCorrespondence(nn.Module):
     Args:
         feature_net: maps ``(x [B,N,C], evals, evecs, mass)`` to ``[B, N, C_out]``
             (default :class:`SpectralFeatureNet` with ``in_channels=16``).
+        field_weight: when set, the features are combined with the geodesic field of the
+            batch's anchors (``PairAnchors``; paper eq. 6, ``f = [h; lambda y]`` with both
+            blocks normalised over the pair: ``functional.combine_signature_pair``).
         correspondence: the correspondence layer (default
             ``UnifiedSpectralCorrespondence()`` with its defaults; for training pass one with
             ``hard=False``: the exact assignment runs on the CPU and has no gradient).
@@ -212,8 +215,15 @@ class LearnedFeatureCorrespondence(nn.Module):
         :class:`~unispec_torch.functional.CorrespondenceResult`.
     """
 
-    def __init__(self, feature_net: nn.Module | None = None, correspondence=None) -> None:
+    def __init__(
+        self,
+        feature_net: nn.Module | None = None,
+        correspondence=None,
+        *,
+        field_weight: float | None = None,
+    ) -> None:
         super().__init__()
+        self.field_weight = field_weight
         from unispec_torch.nn import UnifiedSpectralCorrespondence
 
         self.feature_net = feature_net if feature_net is not None else SpectralFeatureNet()
@@ -229,11 +239,34 @@ class LearnedFeatureCorrespondence(nn.Module):
         per_vertex = self.feature_net(side.hks, side.evals, side.evecs, side.mass)
         return side.gather_samples(per_vertex)
 
+    @staticmethod
+    def anchor_field(side) -> Tensor:
+        """Geodesic field ``[B, n, k]`` of one side's samples to its anchors (eq. 6)."""
+        from unispec_torch.functional import geodesic_field
+
+        if side.anchor_index is None or side.sample_vertex_dist is None:
+            raise TensorError("the geodesic field needs anchors (PairAnchors) and "
+                              "sample_vertex_dist (SampleGeodesics('both'))")
+        table = side.sample_vertex_dist  # [B, n, N]
+        index = side.anchor_index.unsqueeze(1).expand(-1, table.shape[1], -1)
+        distances = torch.gather(table, 2, index)  # [B, n, k]
+        d_max = side.sample_dist.masked_fill(~torch.isfinite(side.sample_dist), 0).flatten(1)
+        return geodesic_field(distances, d_max.amax(-1), anchor_mask=side.anchor_mask,
+                              mask=side.sample_mask)
+
     def forward(self, batch):
         source, target = batch.source, batch.target
+        features_s, features_t = self.sample_features(source), self.sample_features(target)
+        if self.field_weight is not None:
+            from unispec_torch.functional import combine_signature_pair
+
+            features_s, features_t = combine_signature_pair(
+                features_s, self.anchor_field(source), features_t, self.anchor_field(target),
+                self.field_weight, mask_s=source.sample_mask, mask_t=target.sample_mask,
+            )
         return self.correspondence(
-            self.sample_features(source),
-            self.sample_features(target),
+            features_s,
+            features_t,
             source.sample_dist,
             target.sample_dist,
             mask_s=source.sample_mask,
