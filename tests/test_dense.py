@@ -398,3 +398,20 @@ def test_cell_search_equals_exact_with_all_cells_and_nearly_with_few(synthetic):
     assert (few == exact).double().mean() > 0.97
     with pytest.raises(ConfigError, match="probes"):
         cell_nearest_neighbor(query, reference, probes=0)
+
+
+def test_dense_from_match_on_the_synthetic_pair():
+    """The matcher's result in, a dense map out, close to the true (identity) map."""
+    from unispec_torch.dense import dense_from_match
+    from unispec_torch.matcher import ShapeMatcher
+
+    source, target = synthetic_pair(0, resolution=1)
+    result = ShapeMatcher(num_samples=60).match(source, target)
+    dense = dense_from_match(result, final_size=40)
+    assert dense.dtype == np.int64 and dense.shape == (source.num_vertices,)
+    solver = GeodesicSolver(result.target_mesh, method="dijkstra")
+    diameter = solver.distances([0]).max() * 1.0
+    errors = dense_geodesic_errors(solver, dense, np.arange(source.num_vertices), diameter)
+    assert errors["errors"].mean() < 0.03
+    with pytest.raises(ConfigError, match="unknown option|unexpected|search"):
+        dense_from_match(result, search="nope")

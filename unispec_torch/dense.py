@@ -49,7 +49,7 @@ Example:
     >>> import torch
     >>> from unispec_torch.mesh.synthetic import synthetic_pair
     >>> from unispec_torch.mesh import compute_operators
-    >>> mesh_s, _ = synthetic_pair(0)
+    >>> mesh_s, _ = synthetic_pair(0, resolution=1)
     >>> ops = compute_operators(mesh_s, k=30).to_torch(torch.float64)
     >>> perm = torch.randperm(mesh_s.num_vertices, generator=torch.Generator().manual_seed(0))
     >>> landmarks = torch.arange(0, mesh_s.num_vertices, 7)
@@ -1183,45 +1183,49 @@ def dense_geodesic_errors(
 
 
 # ----------------------------------------------------------------------------- matcher glue
-def dense_from_match(result, **options) -> np.ndarray:
+def dense_from_match(result, *, dtype=torch.float32, device=None, **options) -> np.ndarray:
     """Dense map (int64 ``[N_s]``) from a :class:`~unispec_torch.matcher.MatchResult`.
 
-    Uses the result's eigenpairs and meshes and its sparse matches (``-1`` ignored); the
-    options are those of :func:`dense_correspondence`.
+    Uses the result's eigenpairs (``source_operators`` / ``target_operators``), the target
+    mesh's faces and the refined sparse matches (``matches``, ``-1`` ignored) as landmarks.
+    ``dtype`` / ``device``: where the dense step runs (default float32, the matcher's
+    device); other options are those of :func:`dense_correspondence`.
+
+    Example:
+        >>> from unispec_torch.matcher import ShapeMatcher
+        >>> from unispec_torch.mesh.synthetic import synthetic_pair
+        >>> result = ShapeMatcher(num_samples=60).match(*synthetic_pair(0, resolution=1))
+        >>> dense_from_match(result).shape == (result.source_mesh.num_vertices,)
+        True
     """
-    ops_s, ops_t = _result_operators(result)
-    mesh_t = _first_attr(result, ("target_mesh", "mesh_t", "target"))
-    faces_t = None if mesh_t is None else getattr(mesh_t, "faces", None)
-    samples = torch.as_tensor(np.asarray(_first_attr(result, ("source_samples",))))
-    matches = torch.as_tensor(np.asarray(_first_attr(result, ("matches",))))
+    ops = []
+    for side in ("source", "target"):
+        op = getattr(result, f"{side}_operators", None)
+        if op is None or not hasattr(op, "evecs"):
+            raise ConfigError(f"the match result holds no {side} operators (evals/evecs/mass)")
+        if len(op.mass) != getattr(result, f"{side}_mesh").num_vertices:
+            raise ConfigError(
+                f"the {side} operators cover {len(op.mass)} of "
+                f"{getattr(result, f'{side}_mesh').num_vertices} vertices (largest component "
+                f"only); the dense map needs operators of the whole mesh"
+            )
+        ops.append(op)
+    if device is None:
+        device = getattr(getattr(result, "config", None), "device", None) or "cpu"
+    t_s = ops[0].to_torch(dtype, device)
+    t_t = ops[1].to_torch(dtype, device)
+    samples = torch.as_tensor(np.asarray(result.source_samples, dtype=np.int64), device=device)
+    matches = torch.as_tensor(np.asarray(result.matches, dtype=np.int64), device=device)
     dense = dense_correspondence(
-        ops_s["evals"],
-        ops_s["evecs"],
-        ops_s["mass"],
-        ops_t["evals"],
-        ops_t["evecs"],
-        ops_t["mass"],
+        t_s["evals"],
+        t_s["evecs"],
+        t_s["mass"],
+        t_t["evals"],
+        t_t["evecs"],
+        t_t["mass"],
         samples,
         matches,
-        faces_t=faces_t,
+        faces_t=result.target_mesh.faces,
         **options,
     )
     return dense.point_map.cpu().numpy().astype(np.int64)
-
-
-def _first_attr(obj, names):
-    for name in names:
-        value = getattr(obj, name, None)
-        if value is not None:
-            return value
-    return None
-
-
-def _result_operators(result):
-    out = []
-    for side in ("source", "target"):
-        ops = _first_attr(result, (f"{side}_operators", f"operators_{side[0]}", f"ops_{side[0]}"))
-        if ops is None:
-            raise ConfigError(f"the match result holds no {side} operators (evals/evecs/mass)")
-        out.append(ops.to_torch(torch.float64) if hasattr(ops, "to_torch") else ops)
-    return out
