@@ -67,48 +67,58 @@ def _worker(path: str, runs: int, k: int, samples: int, threads: int) -> dict:
 
     warnings.simplefilter("ignore", MeshRepairWarning)
 
-    def one_run() -> tuple[dict, object]:
-        times = {}
-        t = time.perf_counter()
-        mesh = load_mesh(path)
-        times["load"] = time.perf_counter() - t
-        t = time.perf_counter()
-        L, mass = laplacian(mesh, method="robust")
-        times["laplacian"] = time.perf_counter() - t
-        t = time.perf_counter()
-        _, labels = connected_components(mesh)
-        evals, evecs = laplacian_eigenpairs(L, mass, k, component_labels=labels)
-        times["eig"] = time.perf_counter() - t
-        t = time.perf_counter()
-        solver = GeodesicSolver(mesh)
-        times["solver"] = time.perf_counter() - t
-        sources = np.random.default_rng(0).choice(mesh.num_vertices, samples, replace=False)
-        t = time.perf_counter()
-        dist = solver.distances(sources)
-        times["geod"] = time.perf_counter() - t
-        del dist
-        t = time.perf_counter()
-        _, fps_dist = farthest_point_sampling(mesh, samples, solver=solver)
-        times["fps"] = time.perf_counter() - t
-        assert np.isfinite(fps_dist).all() and np.isfinite(evecs).all()
-        return times, mesh
+    def one_run() -> tuple[dict, dict, object]:
+        wall, cpu = {}, {}
 
-    all_times = []
+        def timed(stage, fn):
+            w, c = time.perf_counter(), time.process_time()
+            out = fn()
+            wall[stage] = time.perf_counter() - w
+            cpu[stage] = time.process_time() - c
+            return out
+
+        mesh = timed("load", lambda: load_mesh(path))
+        L, mass = timed("laplacian", lambda: laplacian(mesh, method="robust"))
+        _, labels = connected_components(mesh)
+        evals, evecs = timed(
+            "eig", lambda: laplacian_eigenpairs(L, mass, k, component_labels=labels)
+        )
+        solver = timed("solver", lambda: GeodesicSolver(mesh))
+        sources = np.random.default_rng(0).choice(mesh.num_vertices, samples, replace=False)
+        dist = timed("geod", lambda: solver.distances(sources))
+        del dist
+        _, fps_dist = timed(
+            "fps", lambda: farthest_point_sampling(mesh, samples, solver=solver)
+        )
+        assert np.isfinite(fps_dist).all() and np.isfinite(evecs).all()
+        return wall, cpu, mesh
+
+    walls, cpus = [], []
+    load_before = os.getloadavg()[0]
     for _ in range(runs):
-        times, mesh = one_run()
-        all_times.append(times)
+        wall, cpu, mesh = one_run()
+        walls.append(wall)
+        cpus.append(cpu)
     tracemalloc.start()
     one_run()
     _, traced_peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
-    median = {stage: statistics.median(t[stage] for t in all_times) for stage in STAGES}
-    median["pipeline"] = sum(median[s] for s in ("load", "laplacian", "eig", "solver", "fps"))
-    median["all"] = sum(median[s] for s in STAGES)
+
+    def medians(records):
+        med = {stage: statistics.median(r[stage] for r in records) for stage in STAGES}
+        med["pipeline"] = sum(med[s] for s in ("load", "laplacian", "eig", "solver", "fps"))
+        med["all"] = sum(med[s] for s in STAGES)
+        return med
+
+    median, median_cpu = medians(walls), medians(cpus)
+    all_times = walls
     return {
         "mesh": Path(path).stem,
         "vertices": mesh.num_vertices,
         "faces": mesh.num_faces,
         "median": median,
+        "median_cpu": median_cpu,
+        "load_average": [load_before, os.getloadavg()[0]],
         "spread": {
             stage: [min(t[stage] for t in all_times), max(t[stage] for t in all_times)]
             for stage in STAGES
@@ -164,17 +174,22 @@ def main() -> None:
         f"{args.threads} threads (seconds; memory in MiB)"
     )
     header = ["mesh", "N"] + STAGES + ["pipeline", "all", "tracemalloc", "maxrss"]
-    print("| " + " | ".join(header) + " |")
-    print("|" + "---|" * len(header))
-    results = []
-    for path in paths:
-        r = _run_subprocess(path, args)
-        results.append(r)
-        m = r["median"]
-        row = [r["mesh"], f"{r['vertices']:,}"] + [f"{m[s]:.2f}" for s in STAGES]
-        row += [f"{m['pipeline']:.2f}", f"{m['all']:.2f}"]
-        row += [f"{r['tracemalloc_peak_mib']:.0f}", f"{r['maxrss_mib']:.0f}"]
-        print("| " + " | ".join(row) + " |", flush=True)
+    results = [_run_subprocess(path, args) for path in paths]
+    for title, key in (("wall-clock", "median"), ("CPU time of the process", "median_cpu")):
+        print(f"\n{title} (s):")
+        print("| " + " | ".join(header) + " |")
+        print("|" + "---|" * len(header))
+        for r in results:
+            m = r[key]
+            row = [r["mesh"], f"{r['vertices']:,}"] + [f"{m[s]:.2f}" for s in STAGES]
+            row += [f"{m['pipeline']:.2f}", f"{m['all']:.2f}"]
+            row += [f"{r['tracemalloc_peak_mib']:.0f}", f"{r['maxrss_mib']:.0f}"]
+            print("| " + " | ".join(row) + " |", flush=True)
+    print(
+        "load average (1 min) before/after each mesh: "
+        + ", ".join(f"{r['mesh']}={r['load_average'][0]:.1f}/{r['load_average'][1]:.1f}"
+                    for r in results)
+    )
     print("heat backends: " + ", ".join(f"{r['mesh']}={r['backend']}" for r in results))
     if args.json:
         print(json.dumps(results, indent=1))

@@ -119,3 +119,21 @@ def test_camel_heat_geodesics(shared_data):
     # Dijkstra overestimates by a few percent; the heat method must be close below it
     ratio = d[:, ref[0] > 0.05].mean() / ref[:, ref[0] > 0.05].mean()
     assert 0.85 < ratio < 1.0
+
+
+def test_falls_back_to_scipy_when_potpourri3d_fails(sphere, monkeypatch, caplog):
+    import potpourri3d
+
+    class Broken:
+        def __init__(self, *args, **kwargs):
+            raise ValueError("input mesh is not manifold")
+
+    monkeypatch.setattr(potpourri3d, "MeshHeatMethodDistanceSolver", Broken)
+    with caplog.at_level("WARNING", logger="unispec_torch.mesh.geodesics"):
+        solver = GeodesicSolver(sphere)
+    assert solver.backend == "scipy"
+    assert "not manifold" in caplog.text
+    d = solver.distances([0])
+    assert _mean_relative_error(d, _great_circle(sphere, [0])) < 0.02
+    with pytest.raises(ValueError, match="not manifold"):
+        GeodesicSolver(sphere, backend="potpourri3d")

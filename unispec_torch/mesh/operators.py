@@ -172,7 +172,29 @@ def _eigenvalues_below(stiffness, mass_matrix, value: float) -> int | None:
     return int((lu.U.diagonal() < 0).sum())
 
 
+def _single_blas_thread():
+    """Context limiting BLAS to one thread (a no-op without ``threadpoolctl``).
+
+    ARPACK's BLAS calls are small, memory-bound matrix-vector products: a second BLAS thread
+    gains little on an idle machine, but on a busy 2-core machine the spinning OpenBLAS
+    threads made 100 eigenpairs of a 5K-vertex mesh 16x more expensive in CPU time (0.5 s
+    -> 8 s) and 18x slower in wall-clock time (measured here).
+    """
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:
+        import contextlib
+
+        return contextlib.nullcontext()
+    return threadpool_limits(limits=1, user_api="blas")
+
+
 def _sparse_eigsh(stiffness, mass, k, sigma, mass_regularization=0.0):
+    with _single_blas_thread():
+        return _sparse_eigsh_unlimited(stiffness, mass, k, sigma, mass_regularization)
+
+
+def _sparse_eigsh_unlimited(stiffness, mass, k, sigma, mass_regularization):
     mass_used = mass * (1.0 + mass_regularization)
     mass_matrix = sp.diags(mass_used).tocsr()
     lu = factorize_symmetric(stiffness - sigma * mass_matrix)

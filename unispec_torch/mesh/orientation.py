@@ -17,7 +17,7 @@ Example:
     >>> f = np.array([[0, 1, 2], [1, 2, 3]])     # the second face is wound the other way
     >>> mesh, flipped = orient_faces_consistently(load_mesh((v, f), fix_winding=False))
     >>> flipped, mesh.faces[1].tolist()
-    (1, [3, 2, 1])
+    (1, [1, 3, 2])
 """
 
 from __future__ import annotations
