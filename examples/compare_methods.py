@@ -80,6 +80,7 @@ import torch  # noqa: E402
 torch.set_num_threads(ARGS.threads)
 
 from unispec_torch.baselines import (  # noqa: E402
+    brute_force_alignment,
     hks_matching,
     jain_zhang_correspondence,
     mateus_correspondence,
@@ -142,27 +143,37 @@ def make_targets(source_path, target_path, sym_path):
     return out
 
 
-def run_pyfm(source, target, samples, *, orientation: bool):
-    """pyFM functional map (WKS) + ZoomOut; returns the target vertex of each source sample."""
+def run_pyfm(source, target, samples) -> dict[bool, tuple[np.ndarray, float]]:
+    """pyFM functional map (WKS) + ZoomOut, without and with the orientation term.
+
+    Returns ``{orientation: (target vertex of each source sample, seconds)}``; the shared
+    preprocessing (spectra, descriptors) is counted in both times.
+    """
     from pyFM.functional import FunctionalMapping
     from pyFM.mesh import TriMesh as PyFMMesh
 
+    start = time.perf_counter()
     # pyFM's p2p goes from mesh2 to mesh1: make the target mesh1
     model = FunctionalMapping(
         PyFMMesh(target.vertices, target.faces), PyFMMesh(source.vertices, source.faces)
     )
     model.preprocess(n_descr=100, descr_type="WKS", subsample_step=5, k_process=150)
-    model.fit(
-        K=(20, 20),
-        w_descr=1.0,
-        w_lap=1e-2,
-        w_dcomm=1e-1,
-        w_orient=1.0 if orientation else 0.0,
-        orient_reversing=False,
-    )
-    model.zoomout_refine(nit=16, step=5)
-    p2p = model.get_p2p(n_jobs=1)
-    return np.asarray(p2p)[samples]
+    prep = time.perf_counter() - start
+    out = {}
+    for orientation in (False, True):
+        start = time.perf_counter()
+        model.fit(
+            K=(20, 20),
+            w_descr=1.0,
+            w_lap=1e-2,
+            w_dcomm=1e-1,
+            w_orient=1.0 if orientation else 0.0,
+            orient_reversing=False,
+        )
+        model.zoomout_refine(nit=16, step=5)
+        p2p = np.asarray(model.get_p2p(n_jobs=1))
+        out[orientation] = (p2p[samples], prep + time.perf_counter() - start)
+    return out
 
 
 def evaluate(pred_vertices, ps, pt, ctx) -> dict:
@@ -221,14 +232,12 @@ def compare_pair(label, source, target, gt, sym, pyfm_available) -> list[tuple[s
     res, t = timed(lambda: mateus_correspondence(dist_s, dist_t, k=5))
     add("Mateus k=5", pt.samples[res.index[0].numpy()], t)
     if pyfm_available:
-        for orientation in (False, True):
-            try:
-                pred, t = timed(
-                    lambda o=orientation: run_pyfm(ps.mesh, pt.mesh, ps.samples, orientation=o)
-                )
-            except Exception as exc:  # an external package: report, keep the table
-                print(f"  pyFM failed ({type(exc).__name__}: {exc})")
-                continue
+        try:
+            pyfm = run_pyfm(ps.mesh, pt.mesh, ps.samples)
+        except Exception as exc:  # an external package: report, keep the table
+            print(f"  pyFM failed ({type(exc).__name__}: {exc})")
+            pyfm = {}
+        for orientation, (pred, t) in pyfm.items():
             add(f"pyFM fmaps + ZoomOut{' + orientation' if orientation else ''}", pred, t)
     print(
         f"\n### {label}  ({ps.mesh.num_vertices} -> {pt.mesh.num_vertices} vertices, "
@@ -271,6 +280,11 @@ def main() -> int:
         f"torch {torch.__version__}, {ARGS.threads} thread(s), {ARGS.samples} samples per "
         "shape; D_avg/D_max/floor: diameter-normalised; AUC: sqrt(area), thresholds 0-0.25"
     )
+    for k in ARGS.jz_k:  # compile the fused search kernel now, not inside a timed row
+        e = torch.randn(1, 8, k)
+        start = time.perf_counter()
+        brute_force_alignment(e, e, backend="compiled")
+        print(f"search kernel for k={k} compiled in {time.perf_counter() - start:.1f} s")
     for source_path, target_path, sym_path in pairs:
         for label, source, target, gt, sym in make_targets(source_path, target_path, sym_path):
             compare_pair(label, source, target, gt, sym, pyfm_available)

@@ -234,6 +234,7 @@ def main() -> int:
         "embedding time (top-k eigenvectors of one shape's geodesic affinity, s): "
         + ", ".join(f"n={n}: {embed_times[n, max(ARGS.ks)]:.4f}" for n in ARGS.sizes)
     )
+    print("backend per cell: " + ", ".join(f"{n}/k={k}: {b}" for (n, k), b in used.items()))
     print(
         "warm-up (first call per k, includes compiling): "
         + ", ".join(f"k={k}: {t:.1f} s" for k, t in warmups.items())

@@ -49,8 +49,8 @@ def test_candidate_counts_of_table_1():
     assert [num_alignment_candidates(k) for k in (3, 4, 5, 6)] == [48, 384, 3840, 46080]
 
 
-@pytest.mark.parametrize("backend", ["eager", "compiled"])
-@pytest.mark.parametrize("k", [2, 3, 4])
+# the compiled kernel recompiles per k (seconds each): one k covers it
+@pytest.mark.parametrize("k, backend", [(2, "eager"), (3, "eager"), (4, "eager"), (3, "compiled")])
 def test_vectorised_costs_equal_naive_loop(k, backend):
     gen = torch.Generator().manual_seed(k)
     e_s = torch.randn(13, k, generator=gen, dtype=torch.float64)
@@ -147,8 +147,12 @@ def test_recovers_a_shuffled_copy_of_a_mesh(sample_set):
 
 @pytest.mark.slow
 def test_k6_on_a_shuffled_real_mesh(camel_samples):
-    res = JainZhangCorrespondence(k=6)(camel_samples.dist, camel_samples.dist_shuffled)
-    assert accuracy(res.index, camel_samples.truth) == 1.0
+    # the first 60 FPS samples are an FPS set themselves; 46080 candidates on 60 x 60
+    n = 60
+    dist = camel_samples.dist[:, :n, :n]
+    perm = torch.randperm(n, generator=torch.Generator().manual_seed(6))
+    res = JainZhangCorrespondence(k=6)(dist, dist[:, perm][:, :, perm])
+    assert accuracy(res.index, torch.argsort(perm)) == 1.0
 
 
 def test_mixed_batch_with_padding(synthetic_samples, camel_samples):
