@@ -310,6 +310,15 @@ def _score_triples(dist_s, dist_t, ci, cj, x, y, z, num_score, chunk=256):
     return scores
 
 
+def _orientation_ok(frames_s, frames_t, src, dst, i, j, min_agreement=0.8) -> bool:
+    """Does the pair (i, j) keep the orientation of the triples it forms with anchor pairs?"""
+    pa, pb = np.triu_indices(len(src), 1)
+    ii, jj = np.full(len(pa), i), np.full(len(pa), j)
+    ag1, tot1 = _weighted_agreement(frames_s, frames_t, src[pa], src[pb], ii, dst[pa], dst[pb], jj)
+    ag2, tot2 = _weighted_agreement(frames_s, frames_t, src[pa], ii, src[pb], dst[pa], jj, dst[pb])
+    return tot1 + tot2 > 0 and ag1 + ag2 >= min_agreement * (tot1 + tot2)
+
+
 def _grow(
     dist_s,
     dist_t,
@@ -322,6 +331,7 @@ def _grow(
     grow_tolerance,
     separation,
     iterations=3,
+    twins=0,
 ):
     source, target = list(source), list(target)
     proposed = rejected = 0
@@ -337,30 +347,26 @@ def _grow(
             if not ok.any():
                 break
             i = int(np.argmax(np.where(ok, spread, -1.0)))  # farthest from the current anchors
-            j = int(sample_map[i])
             tried[i] = True
             proposed += 1
-            if np.abs(dist_s[i, source] - dist_t[j, target]).max() > grow_tolerance:
+            # the induced map's choice first, then the next-nearest in geodesic field: on a
+            # symmetric part the mirror twin has the same field but the opposite orientation
+            field = np.abs(dist_t[:, target] - dist_s[i, source][None, :]).max(1)
+            field[target] = np.inf
+            order = [int(sample_map[i])] + [int(j) for j in np.argsort(field)[:twins]]
+            accepted = False
+            for j in dict.fromkeys(order):
+                if j in target or field[j] > grow_tolerance:
+                    continue
+                if frames_s is None or _orientation_ok(
+                    frames_s, frames_t, np.array(source), np.array(target), i, j
+                ):
+                    source.append(i)
+                    target.append(j)
+                    accepted = True
+                    break
+            if not accepted:
                 rejected += 1
-                continue
-            if frames_s is None:  # intrinsic-only ablation
-                source.append(i)
-                target.append(j)
-                continue
-            pa, pb = np.triu_indices(len(source), 1)
-            src, dst = np.array(source), np.array(target)
-            ii, jj = np.full(len(pa), i), np.full(len(pa), j)
-            ag1, tot1 = _weighted_agreement(
-                frames_s, frames_t, src[pa], src[pb], ii, dst[pa], dst[pb], jj
-            )
-            ag2, tot2 = _weighted_agreement(
-                frames_s, frames_t, src[pa], ii, src[pb], dst[pa], jj, dst[pb]
-            )
-            if tot1 + tot2 == 0 or ag1 + ag2 < 0.8 * (tot1 + tot2):
-                rejected += 1
-                continue
-            source.append(i)
-            target.append(j)
     source, target = np.array(source), np.array(target)
     # prune anchors whose distances to the others disagree most
     while len(source) > 3:

@@ -99,9 +99,9 @@ class MatcherConfig:
     seed: int = 0
     spatial_weight: float = 0.05
     sigma: float | None = None
-    signature_weight: float = 3.0
+    signature_weight: float = 1.0
     normalize_signatures: bool = True
-    dim: int = 10
+    dim: int = 20
     orthogonalize: bool = True
     balance: bool = True
     temperature: float = 0.05
@@ -114,7 +114,7 @@ class MatcherConfig:
     refine: bool = True
     refine_passes: int = 2
     refine_radius: float = 2.0
-    refine_scale: float = 0.15
+    refine_scale: float = 0.07
     outliers: bool = True
     outlier_factor: float = 3.0
     min_matched_fraction: float = 0.9
@@ -171,7 +171,23 @@ PRESETS: dict[str, dict] = {
 
 #: Where the ``default`` constants come from (measured on cat0->cat1 and michael1->michael2).
 DEFAULT_EVIDENCE = """\
-see /work/notes/issue-4.md, section "Sweep": D_avg / D_max (diameter) per setting.
+Sweep on cat0 -> cat1 (target vertex-shuffled, and remeshed to 4.8K vertices + shuffled),
+200 FPS samples, same anchors; D_avg / D_max (diameter-normalised), matched fraction:
+
+setting (changes from default)        hard (LAP) shuf. / remeshed  final (refined + outliers)
+default: w_S .05, sigma median,         0.049/0.58  0.040/0.77   0.022/0.081 m1.00
+  lambda 1, d 20, refine scale .07                               0.024/0.075 m0.98 (remeshed)
+paper constants (w_S .005, sigma .005)      0.369/0.76  0.249/0.69   (no refinement in the preset)
+d 10, lambda 3                              0.060/0.66  0.045/0.70
+d 5                                         0.071/0.70  0.069/0.39
+d 30 / d 50                                 0.059 / 0.063 (shuffled)
+w_S .02 / .035 / .08 (d 10)                 0.068 / 0.059 / 0.058 (shuffled)
+sigma .05 / .2 (d 30)                       0.082 / 0.072 (shuffled)
+no SLH (d 30)                               0.072/0.98
+refine scale .10 / .15 / .25                final 0.023/0.085, 0.026/0.092, 0.031/0.096 (shuffled)
+outlier factor 2 (scale .15)                final 0.026/0.092 m0.95
+assignment on signatures, + refinement      hard 0.041/0.40, final 0.028/0.153 m0.965
+Full tables: notes/issue-4.md.
 """
 
 
