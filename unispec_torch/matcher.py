@@ -274,7 +274,8 @@ class MatchResult:
             f"{a.num_anchors} anchors kept ({a.num_rejected} rejected), "
             f"matched {self.matched_fraction:.3f} ({self.num_dropped} dropped, "
             f"{self.num_reassigned} re-assigned), orientation agreement {self.orientation:.2f}, "
-            f"{self.timings.get('total', float('nan')):.2f} s"
+            f"{self.timings.get('total', float('nan')):.2f} s wall, "
+            f"{self.timings.get('total_cpu', float('nan')):.2f} s CPU"
         )
 
 
@@ -507,9 +508,10 @@ class ShapeMatcher:
 
         cfg = self.config
         timings = {}
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         mesh = _as_mesh(source)
         timings["load"] = time.perf_counter() - t0
+        timings["load_cpu"] = time.process_time() - c0
         if mesh.num_vertices < cfg.num_samples:
             from unispec_torch.errors import SamplingError
 
@@ -517,10 +519,11 @@ class ShapeMatcher:
                 f"mesh {mesh.name or ''} has {mesh.num_vertices} vertices, fewer than "
                 f"num_samples={cfg.num_samples}"
             )
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         operators = compute_operators(mesh, k=min(cfg.num_eigenpairs, mesh.num_vertices - 1))
         timings["operators"] = time.perf_counter() - t0
-        t0 = time.perf_counter()
+        timings["operators_cpu"] = time.process_time() - c0
+        t0, c0 = time.perf_counter(), time.process_time()
         solver = GeodesicSolver(mesh)
         sampler = farthest_point_sampling if cfg.sampling == "fps" else importance_sampling
         kwargs = {"solver": solver}
@@ -544,7 +547,8 @@ class ShapeMatcher:
         nn = np.where(np.eye(len(samples), dtype=bool), np.inf, pairwise).min(1)
         spacing = float(np.median(nn)) / d_max
         timings["sampling"] = time.perf_counter() - t0
-        t0 = time.perf_counter()
+        timings["sampling_cpu"] = time.process_time() - c0
+        t0, c0 = time.perf_counter(), time.process_time()
         # unit-area spectrum so that diffusion times mean the same on every shape
         area = float(mesh.area)
         evals = torch.as_tensor(operators.evals * area)[None]
@@ -554,6 +558,7 @@ class ShapeMatcher:
         )[0].numpy()
         frames = distance_gradients(mesh.vertices, mesh.faces, samples, sample_distances)
         timings["signatures"] = time.perf_counter() - t0
+        timings["signatures_cpu"] = time.process_time() - c0
         return PreparedShape(
             mesh=mesh,
             operators=operators,
@@ -677,9 +682,10 @@ class ShapeMatcher:
             out.append((soft[b, :n, :m], hard))
         return out
 
-    def _finish(self, ps, pt, anchors, soft, hard, timings, t_start) -> MatchResult:
+    def _finish(self, ps, pt, anchors, soft, hard, timings, start) -> MatchResult:
         cfg = self.config
-        t0 = time.perf_counter()
+        t_start, c_start = start
+        t0, c0 = time.perf_counter(), time.process_time()
         dist_s = ps.sample_distances / ps.d_max
         dist_t = pt.sample_distances / pt.d_max
         matches = np.where(hard >= 0, pt.samples[np.maximum(hard, 0)], -1)
@@ -707,7 +713,10 @@ class ShapeMatcher:
                     min_matched_fraction=cfg.min_matched_fraction,
                 )
         timings["refinement"] = time.perf_counter() - t0
+        timings["refinement_cpu"] = time.process_time() - c0
         timings["total"] = time.perf_counter() - t_start
+        if c_start is not None:
+            timings["total_cpu"] = time.process_time() - c_start
         hard_map = hard
         orientation = orientation_agreement(ps.frames, pt.frames, hard_map, ps.normalized_pairwise)
         return MatchResult(
@@ -735,13 +744,15 @@ class ShapeMatcher:
 
     def _prepare_pair(self, source, target):
         t_start = time.perf_counter()
+        c_start = time.process_time()
         ps = source if isinstance(source, PreparedShape) else self.prepare(source)
         pt = target if isinstance(target, PreparedShape) else self.prepare(target)
         timings = {k: ps.timings.get(k, 0.0) + pt.timings.get(k, 0.0) for k in ps.timings}
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         anchors = self._anchors(ps, pt)
         timings["anchors"] = time.perf_counter() - t0
-        return ps, pt, anchors, timings, t_start
+        timings["anchors_cpu"] = time.process_time() - c0
+        return ps, pt, anchors, timings, (t_start, c_start)
 
     def match(self, source, target) -> MatchResult:
         """Match two shapes.
@@ -759,9 +770,10 @@ class ShapeMatcher:
         """
         with _Threads(self.config.num_threads):
             ps, pt, anchors, timings, t_start = self._prepare_pair(source, target)
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             ((soft, hard),) = self._correspond([self._features(ps, pt, anchors)])
             timings["correspondence"] = time.perf_counter() - t0
+            timings["correspondence_cpu"] = time.process_time() - c0
             return self._finish(ps, pt, anchors, soft, hard, timings, t_start)
 
     def match_batch(self, pairs) -> list[MatchResult]:
@@ -782,7 +794,9 @@ class ShapeMatcher:
             results = []
             for (ps, pt, anchors, timings, t_start), (soft, hard) in zip(prepared, outputs):
                 timings["correspondence"] = per_pair
-                results.append(self._finish(ps, pt, anchors, soft, hard, timings, t_start))
+                # CPU time of one pair is not separable inside a batch
+                start = (t_start[0], None)
+                results.append(self._finish(ps, pt, anchors, soft, hard, timings, start))
             return results
 
 
