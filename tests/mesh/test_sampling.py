@@ -87,6 +87,11 @@ def test_too_many_samples_and_bad_arguments(sphere, sphere_solver):
         farthest_point_sampling(sphere, 5, solver=sphere_solver, start=999)
     with pytest.raises(ConfigError, match="start must be"):
         farthest_point_sampling(sphere, 5, solver=sphere_solver, start="middle")
+    other = load_mesh(trimesh.creation.icosphere(subdivisions=1))
+    with pytest.raises(ConfigError, match="solver belongs to a mesh with 642 vertices"):
+        farthest_point_sampling(other, 5, solver=sphere_solver)
+    with pytest.raises(ConfigError, match="solver belongs"):
+        extremity_vertex(other, solver=sphere_solver)
 
 
 def test_extremity_is_a_tip_independent_of_vertex_order():

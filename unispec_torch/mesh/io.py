@@ -56,6 +56,7 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components as _csgraph_components
 
 from unispec_torch.errors import (
+    DegenerateMeshError,
     EmptyMeshError,
     FaceIndexError,
     MeshError,
@@ -467,8 +468,6 @@ def load_mesh(
         EmptyMeshError, NonFiniteError, FaceIndexError, DegenerateMeshError,
         NonManifoldError, MeshError: see the module docstring.
     """
-    from unispec_torch.errors import DegenerateMeshError
-
     vertices, faces, stem = _read_source(source)
     vertices, faces = _validate_arrays(vertices, faces)
     n_in, f_in = len(vertices), len(faces)

@@ -50,6 +50,17 @@ def _check_count(mesh: TriMesh, n) -> int:
     return int(n)
 
 
+def _check_solver(mesh: TriMesh, solver: GeodesicSolver | None) -> GeodesicSolver:
+    if solver is None:
+        return GeodesicSolver(mesh)
+    if solver.num_vertices != mesh.num_vertices:
+        raise ConfigError(
+            f"the solver belongs to a mesh with {solver.num_vertices} vertices, "
+            f"not this one ({mesh.num_vertices})"
+        )
+    return solver
+
+
 def _finite_max(values: np.ndarray) -> np.ndarray:
     return np.where(np.isfinite(values), values, -np.inf)
 
@@ -82,7 +93,7 @@ def extremity_vertex(mesh: TriMesh, solver: GeodesicSolver | None = None) -> int
             return dijkstra(graph, directed=True, indices=np.asarray(sources))
 
     else:
-        dist = solver.distances
+        dist = _check_solver(mesh, solver).distances
     members = np.flatnonzero(labels == 0)
     centre = mesh.vertices[members].mean(axis=0)
     seed = int(members[np.argmin(np.linalg.norm(mesh.vertices[members] - centre, axis=1))])
@@ -139,8 +150,7 @@ def farthest_point_sampling(
         SamplingError: ``n`` out of range or a bad start index. ConfigError: unknown start.
     """
     n = _check_count(mesh, n)
-    if solver is None:
-        solver = GeodesicSolver(mesh)
+    solver = _check_solver(mesh, solver)
     if isinstance(start, str):
         if start == "extremity":
             first = extremity_vertex(mesh)
@@ -202,6 +212,7 @@ def importance_sampling(
         ``(indices int64 [n], distances float64 [n, N])`` (``+ (areas,)`` on request).
     """
     n = _check_count(mesh, n)
+    solver = _check_solver(mesh, solver)
     graph = edge_graph(mesh)
     order = np.random.default_rng(seed).permutation(mesh.num_vertices)
     vertex_area = mesh.vertex_areas
@@ -243,8 +254,6 @@ def importance_sampling(
     if best is None:  # cannot happen for n <= N (radius -> 0 gives N bases); be explicit
         raise SamplingError(f"no covering radius gives {n} bases on {mesh!r}")
     indices = np.asarray(best[:n], dtype=np.int64)
-    if solver is None:
-        solver = GeodesicSolver(mesh)
     distances = solver.distances(indices)
     if return_areas:
         # the area each base stands for: its geodesic Voronoi cell (sums to the mesh area
