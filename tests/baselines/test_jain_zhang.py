@@ -9,6 +9,7 @@ import torch
 
 from tests.baselines.conftest import accuracy, pad
 from unispec_torch.baselines.jain_zhang import (
+    _KERNEL_CACHE,
     BruteForceAlignment,
     JainZhangCorrespondence,
     alignment_candidates,
@@ -56,6 +57,8 @@ def test_vectorised_costs_equal_naive_loop(k, backend):
     e_s = torch.randn(13, k, generator=gen, dtype=torch.float64)
     e_t = torch.randn(17, k, generator=gen, dtype=torch.float64)
     costs = chamfer_alignment_costs(e_s[None], e_t[None], chunk_size=5, backend=backend)
+    if backend == "compiled" and _KERNEL_CACHE.get("kernel") is None:
+        pytest.skip("torch.compile is unavailable here: the eager fallback ran")
     assert torch.allclose(costs[0], naive_costs(e_s, e_t), rtol=1e-10, atol=1e-10)
 
 

@@ -275,7 +275,15 @@ def _candidate_costs(embedding_s, embedding_t, mask_s, mask_t, transforms, chunk
     if use_compiled and default_set:
         kernel = _compiled_kernel()
         if kernel is not None:
-            return _paired_costs(source, target, mask_s, mask_t, transforms, kernel, chunk_size)
+            try:
+                return _paired_costs(source, target, mask_s, mask_t, transforms, kernel, chunk_size)
+            except Exception as exc:  # compiling failed: no C++ compiler, unsupported platform
+                _KERNEL_CACHE["kernel"] = None
+                warnings.warn(
+                    f"torch.compile failed ({type(exc).__name__}); using the eager search",
+                    RuntimeWarning,
+                    stacklevel=3,
+                )
     return _eager_costs(source, target, mask_s, mask_t, transforms, chunk_size)
 
 
@@ -355,21 +363,10 @@ _KERNEL_CACHE: dict[str, object] = {}
 
 
 def _compiled_kernel():
-    """``torch.compile`` of :func:`_paired_nearest`, or ``None`` where compiling fails."""
+    """``torch.compile`` of :func:`_paired_nearest` (lazy: compiles on the first call, once per
+    ``k``), or ``None`` after compiling failed once in this process."""
     if "kernel" not in _KERNEL_CACHE:
-        kernel = None
-        try:
-            candidate = torch.compile(_paired_nearest, dynamic=True)
-            probe = torch.zeros(1, 1, 2, 2), torch.zeros(1, 2, 3), torch.zeros(1, 3)
-            candidate(*probe)
-            kernel = candidate
-        except Exception as exc:  # no C++ compiler, unsupported platform, ...
-            warnings.warn(
-                f"torch.compile unavailable ({type(exc).__name__}); using the eager search",
-                RuntimeWarning,
-                stacklevel=3,
-            )
-        _KERNEL_CACHE["kernel"] = kernel
+        _KERNEL_CACHE["kernel"] = torch.compile(_paired_nearest, dynamic=True)
     return _KERNEL_CACHE["kernel"]
 
 
