@@ -27,6 +27,7 @@ def poses():
     return [articulated_shape(random_pose(i), resolution=0) for i in range(3)]
 
 
+@pytest.mark.slow  # worker processes: mostly interpreter start-up
 def test_identity_ground_truth_processing_and_loaders(tmp_path, poses):
     raw = tmp_path / "raw"
     raw.mkdir()

@@ -51,6 +51,7 @@ KILLER = textwrap.dedent(
 )
 
 
+@pytest.mark.slow  # worker processes: mostly interpreter start-up
 def test_resume_after_kill_computes_only_the_rest(tmp_path):
     out = tmp_path / "processed"
     half = NUM_MESHES // 2
