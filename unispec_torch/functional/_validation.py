@@ -43,8 +43,11 @@ def check_float(
     if ndim is not None and x.dim() != ndim:
         raise TensorError(f"{name} must have {ndim} dims, got shape {_shape(x)}")
     if finite and x.numel() > 0:
-        values = x if mask is None else x.masked_fill(~mask, 0.0)
-        bad = torch.isnan(values) | (torch.isinf(values) & ((values < 0) | (not allow_inf)))
+        bad = ~torch.isfinite(x)
+        if allow_inf:
+            bad &= ~(x == torch.inf)
+        if mask is not None:
+            bad &= mask
         count = int(bad.sum())
         if count:
             kind = "NaN or -inf" if allow_inf else "NaN or inf"

@@ -4,6 +4,8 @@ linear assignment) correspondences between the two shapes' samples.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import torch
 from scipy.optimize import linear_sum_assignment
@@ -13,7 +15,6 @@ from unispec_torch.errors import SolverError, TensorError
 from unispec_torch.functional._validation import (
     check_float,
     check_mask,
-    flush_tiny,
     pair_mask,
 )
 from unispec_torch.functional.affinity import _check_pair, pairwise_sq_distances
@@ -99,17 +100,18 @@ def _sinkhorn_potentials(
     max_halvings = min(60, max(0, (max_iter // 2) // anneal_block))
     eps = torch.minimum(span, torch.full_like(span, 2.0**max_halvings)).view(B, 1, 1)
     eps_row = eps.view(B, 1)
-    f = torch.where(row_valid, eps_row * (log_a - _log_sum_exp(-Cm / eps, -1)), 0.0)
-    g = torch.where(
-        col_valid, eps_row * (log_b - _log_sum_exp((f.unsqueeze(-1) - Cm) / eps, -2)), 0.0
-    )
+    # at the first temperature (the cost range) exp(-C / eps) >= 1/e: zero potentials are safe
+    f = torch.zeros_like(log_a)
+    g = torch.zeros_like(log_b)
+    threshold = torch.finfo(C.dtype).eps ** 2  # see flush_tiny: keep subnormals out of K
     running = torch.ones(B, dtype=torch.bool, device=C.device)
     tiny = torch.finfo(C.dtype).tiny
-    done = 1
+    done = 0
     while done < max_iter and bool(running.any()):
         annealing = eps.view(B) > 1.0
         steps = min(anneal_block if bool(annealing.any()) else block, max_iter - done)
-        K = flush_tiny(torch.exp((f.unsqueeze(-1) + g.unsqueeze(-2) - Cm) / eps))
+        K = torch.add(f.unsqueeze(-1), g.unsqueeze(-2)).sub_(Cm).div_(eps).exp_()
+        K.masked_fill_(K < threshold, 0.0)
         u = torch.ones_like(f)
         v = torch.ones_like(g)
         for _ in range(steps):
@@ -176,8 +178,20 @@ class _SinkhornPlan(torch.autograd.Function):
         # Schur complement on the columns; 1 1^T (valid columns) fixes the gauge f + c, g - c
         S = torch.diag_embed(b) - plan.mT @ (plan / a_safe.unsqueeze(-1))
         S = S + cv.unsqueeze(-1) * cv.unsqueeze(-2) + torch.diag_embed(1.0 - cv)
+        # A near-permutation plan has a barely connected support: S then has one near-null
+        # direction per loosely coupled block, along which x_i + y_j is constant inside the
+        # block and the plan is ~0 across blocks, so those directions barely enter dC. The
+        # ridge (sqrt(eps) of the largest column mass) keeps them bounded; it shifts the
+        # well-conditioned directions by a relative sqrt(eps) / gap.
+        ridge = math.sqrt(torch.finfo(S.dtype).eps) * b.amax(-1).clamp_min(1.0)
+        S = S + ridge.view(-1, 1, 1) * torch.eye(S.shape[-1], dtype=S.dtype, device=S.device)
+        factor, info = torch.linalg.cholesky_ex(S)
         rhs = W.sum(-2) - (plan.mT @ (W.sum(-1) / a_safe).unsqueeze(-1)).squeeze(-1)
-        y = torch.linalg.solve(S, (rhs * cv).unsqueeze(-1)).squeeze(-1)
+        rhs = (rhs * cv).unsqueeze(-1)
+        if bool((info != 0).any()):  # pragma: no cover - S + ridge is positive definite
+            y = torch.linalg.lstsq(S, rhs).solution.squeeze(-1)
+        else:
+            y = torch.cholesky_solve(rhs, factor).squeeze(-1)
         x = (W.sum(-1) - (plan @ y.unsqueeze(-1)).squeeze(-1)) / a_safe
         x = x * row_valid
         dC = plan * (x.unsqueeze(-1) + y.unsqueeze(-2) - grad)
