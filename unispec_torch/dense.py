@@ -643,6 +643,7 @@ def zoomout(
     bijective: bool = False,
     coarse_assignment: str | None = None,
     sinkhorn_temperature: float = 0.05,
+    orthogonal: bool = False,
     max_block: int = MAX_BLOCK,
 ) -> Tensor:
     """Spectral upsampling (ZoomOut): ``C_k -> point map -> C_{k+step}`` up to ``final_size``.
@@ -662,6 +663,8 @@ def zoomout(
         final_size: ``K_final`` (``k0 <= K_final <= K``); step: size increment per level.
         source_subset, target_subset: long vertex subsets for the iterations (default all).
         bijective, coarse_assignment, sinkhorn_temperature: see above.
+        orthogonal: replace each level's ``C`` by its nearest orthogonal matrix (for
+            near-isometric pairs of equal area).
 
     Returns:
         float ``[final_size, final_size]``.
@@ -728,9 +731,17 @@ def zoomout(
                 tgt = _nearest_neighbor(query, reference, max_block=max_block)
         first = False
         C = _pointwise_functional_map(phi_s[:, :new], phi_t[:, :new], src, tgt, w)
+        if orthogonal:
+            C = _nearest_orthogonal(C)
         if k == final_size:
             return C
         k = new
+
+
+def _nearest_orthogonal(C: Tensor) -> Tensor:
+    """``U V^T`` of ``C = U S V^T``: the closest orthogonal map (area-preserving, isometric)."""
+    u, _, vh = torch.linalg.svd(C)
+    return u @ vh
 
 
 def _incident_faces(faces: np.ndarray, num_vertices: int, device) -> Tensor:
@@ -857,15 +868,17 @@ def dense_correspondence(
     weights: Tensor | None = None,
     faces_t=None,
     initial_size: int = 20,
-    final_size: int = 80,
+    final_size: int = 100,
     step: int = 2,
-    num_subset: int = 3000,
+    num_subset: int = 4000,
     commutativity: float = 0.1,
     num_times: int = 4,
     robust_iterations: int = 3,
     bijective: bool = True,
     coarse_assignment: str | None = None,
+    orthogonal: bool = False,
     refine_iterations: int = 2,
+    spectral_damping: float = 3.0,
     search: str = "auto",
     probes: int = 16,
     exact_limit: int = 50_000_000,
@@ -891,9 +904,14 @@ def dense_correspondence(
         step: ZoomOut size increment per level.
         num_subset: vertices per shape used by the ZoomOut iterations.
         commutativity, num_times, robust_iterations: :func:`landmark_functional_map`.
-        bijective, coarse_assignment: :func:`zoomout`.
-        refine_iterations: refits of the final map from the source subset mapped to every
-            target vertex (the ZoomOut levels only reach the target subset).
+        bijective, coarse_assignment, orthogonal: :func:`zoomout`.
+        refine_iterations: refits of the final map from the subsets mapped to every vertex of
+            the other shape (the ZoomOut levels only reach the other subset).
+        spectral_damping: ``s``; the final search weighs spectral coordinate ``k`` by
+            ``exp(-s lambda_k / (2 lambda_K))`` (heat-kernel metric at ``t = s / lambda_K``):
+            the high frequencies, which differ most between two meshes of a shape, count
+            less. ``0``: the plain ZoomOut metric. Measured on cat0 -> remeshed cat1: 0.0194
+            (0), 0.0185 (3), mean error / diameter.
         search: ``"exact"`` (chunked brute force), ``"cells"`` (:func:`cell_nearest_neighbor`
             with ``probes`` cells, then the edge descent when ``faces_t`` is given) or
             ``"auto"`` (exact up to ``exact_limit`` vertex pairs ``N_s N_t``, cells above).
@@ -981,30 +999,42 @@ def dense_correspondence(
         target_subset=sub_t,
         bijective=bijective,
         coarse_assignment=coarse_assignment,
+        orthogonal=orthogonal,
         max_block=max_block,
     )
     reference = phi_t[:, :final_size]
-    # centroids of the cell search: part of the (area-uniform) target subset
-    centroids = sub_t[torch.randperm(sub_t.numel(), generator=generator)[: max(1, n_t // 64)]]
+    n_s = phi_s.shape[0]
+    # centroids of the cell searches: part of the (area-uniform) subsets
+    cent_t = sub_t[torch.randperm(sub_t.numel(), generator=generator)[: max(1, n_t // 64)]]
+    cent_s = sub_s[torch.randperm(sub_s.numel(), generator=generator)[: max(1, n_s // 64)]]
 
-    def search_all(q: Tensor) -> Tensor:
+    def search(q: Tensor, ref: Tensor, centroids: Tensor, graph: Tensor | None) -> Tensor:
         if not use_cells:
-            return _nearest_neighbor(q, reference, max_block=max_block)
-        found = _cell_nearest_neighbor(q, reference, centroids.to(device), probes, max_block)
-        if neighbors is not None:  # polish: descend along the target's edges
-            found = _graph_nearest_neighbor(q, reference, neighbors, found, max_block=max_block)
+            return _nearest_neighbor(q, ref, max_block=max_block)
+        found = _cell_nearest_neighbor(q, ref, centroids.to(device), probes, max_block)
+        if graph is not None:  # polish: descend along the mesh's edges
+            found = _graph_nearest_neighbor(q, ref, graph, found, max_block=max_block)
         return found
 
-    if sub_t.numel() < n_t:
-        # last level again with the subset mapped to *every* target vertex: the levels above
-        # only reach the target subset, whose spacing would otherwise bias C
+    if sub_t.numel() < n_t or sub_s.numel() < n_s:
+        # the last level again with the subsets mapped to *every* vertex of the other shape:
+        # the levels above only reach the other subset, whose spacing would bias C
         for _ in range(int(refine_iterations)):
-            sub_map = search_all(phi_s[sub_s, :final_size] @ C)
-            C = _pointwise_functional_map(phi_s[:, :final_size], reference, sub_s, sub_map)
+            embedded = phi_s[:, :final_size] @ C
+            src = sub_s
+            tgt = search(embedded[sub_s], reference, cent_t, neighbors)
+            if bijective:
+                back = search(reference[sub_t], embedded, cent_s, None)
+                src, tgt = torch.cat([src, back]), torch.cat([tgt, sub_t])
+            C = _pointwise_functional_map(phi_s[:, :final_size], reference, src, tgt)
     timings["zoomout"] = time.perf_counter() - clock
     clock = time.perf_counter()
     query = phi_s[:, :final_size] @ C
-    point_map = search_all(query)
+    if spectral_damping > 0:
+        # low-pass metric for the final search: high frequencies differ most between meshes
+        damp = torch.exp(-0.5 * spectral_damping * ev_t[:final_size] / ev_t[final_size - 1])
+        query, reference = query * damp, reference * damp
+    point_map = search(query, reference, cent_t, neighbors)
     timings["point_map"] = time.perf_counter() - clock
     result = DenseMap(point_map, C, C0, landmark_w, timings=timings)
     if precise:
@@ -1096,15 +1126,17 @@ class DenseCorrespondence(nn.Module):
 
 _DEFAULTS = {
     "initial_size": 20,
-    "final_size": 80,
+    "final_size": 100,
     "step": 2,
-    "num_subset": 3000,
+    "num_subset": 4000,
     "commutativity": 0.1,
     "num_times": 4,
     "robust_iterations": 3,
     "bijective": True,
     "coarse_assignment": None,
+    "orthogonal": False,
     "refine_iterations": 2,
+    "spectral_damping": 3.0,
     "search": "auto",
     "probes": 16,
     "exact_limit": 50_000_000,
