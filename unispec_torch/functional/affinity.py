@@ -98,8 +98,8 @@ def median_nn_bandwidth(
     d2 = d2.masked_fill(~valid, big)
     nn = torch.cat([d2.amin(-1), d2.amin(-2)], -1)
     nn_mask = torch.cat([mask_x, mask_y], -1)
-    # sqrt after the median: same order, and no infinite sqrt gradient at exact ties
-    median = masked_lower_median(nn, nn_mask).clamp_min(0.0).sqrt()
+    # sqrt after the median (same order); the clamp keeps the sqrt gradient finite at 0
+    median = masked_lower_median(nn, nn_mask).clamp_min(torch.finfo(d2.dtype).tiny).sqrt()
     mx = mask_x.unsqueeze(-1).to(x.dtype)
     my = mask_y.unsqueeze(-1).to(y.dtype)
     count = mx.sum(1) + my.sum(1)

@@ -262,8 +262,9 @@ def signature_block_scale(
     m = torch.cat(masks, 1).unsqueeze(-1).to(x.dtype)
     count = m.sum(1)
     mean = (x * m).sum(1, keepdim=True) / count.unsqueeze(1)
-    spread = (((x - mean) ** 2 * m).sum((1, 2)) / count.squeeze(-1)).sqrt()
-    return torch.where(spread > 0, spread, torch.ones_like(spread))
+    spread2 = ((x - mean) ** 2 * m).sum((1, 2)) / count.squeeze(-1)
+    spread = spread2.clamp_min(torch.finfo(x.dtype).tiny).sqrt()  # finite gradient at 0
+    return torch.where(spread2 > 0, spread, torch.ones_like(spread))
 
 
 def combine_signatures(
