@@ -9,21 +9,23 @@ embedding and SLH backward passes.
 
 Data (every pair has exact ground truth):
 
-- training: random pose pairs of the embedded synthetic animal (random proportions), and
-  TOSCA **cat** (cat0, cat1) remeshed to about 3K vertices with several seeds (geodesic
-  Voronoi remeshing of :func:`unispec_torch.pairs.remesh`: no two meshes share
+- training: random pose pairs of the embedded synthetic animal (random proportions), and one
+  TOSCA family (default **cat**: cat0, cat1) remeshed to about 3K vertices with several seeds
+  (geodesic Voronoi remeshing of :func:`unispec_torch.pairs.remesh`: no two meshes share
   connectivity, ground truth through the cells);
 - validation (logged every epoch, batched metrics: geodesic error, AUC, flip rate): held-out
   synthetic pairs (other seeds);
-- test, never seen in training in any form: TOSCA **michael** (michael1 -> michael2 and back),
-  remeshed to about 5K vertices with seeds of their own (``--full-michael`` adds the
-  full-resolution 52K-vertex pair).
+- test, never seen in training in any form: the other TOSCA family (default **michael**:
+  michael1 <-> michael2, both directions), remeshed to about 5K vertices with seeds of its
+  own; ``--test-on cat`` swaps the roles, ``--full-resolution`` adds the original pair.
 
-It prints the held-out table (learned features vs plain HKS in the same layer: D_avg, the
-sampling floor and their ratio, AUC with and without mirror flips allowed, flip rate) and
-saves the training curve.
+It prints the held-out table (plain HKS, the untrained network and the trained one in the
+same layer, with and without the anchors' geodesic field: D_avg, the sampling floor and
+their ratio, AUC with and without mirror flips allowed, flip rate) and saves the training
+curve.
 
-Run (about 3-5 minutes on 2 cores; preprocessing is cached under ``--cache``)::
+Run (about 3 minutes on this 2-core machine, a first run adds about 2 minutes of cached
+preprocessing under ``--cache``)::
 
     python examples/train_features.py
     python examples/train_features.py --long        # more data, samples and epochs
@@ -32,6 +34,7 @@ Run (about 3-5 minutes on 2 cores; preprocessing is cached under ``--cache``)::
 from __future__ import annotations
 
 import argparse
+import copy
 import os
 import time
 import warnings
@@ -207,8 +210,10 @@ def main() -> None:
     parser.add_argument("--lr", type=float, default=3e-3)
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--full-michael", action="store_true",
-                        help="also test on the full-resolution michael1 -> michael2 pair")
+    parser.add_argument("--test-on", choices=["michael", "cat"], default="michael",
+                        help="the held-out TOSCA family; the other one is used for training")
+    parser.add_argument("--full-resolution", action="store_true",
+                        help="also test on the full-resolution pair of the held-out family")
     parser.add_argument("--cache", default=os.path.join("out", "cache"))
     parser.add_argument("--output", default=os.path.join("out", "train_features"))
     args = parser.parse_args()
@@ -217,7 +222,10 @@ def main() -> None:
     epochs = args.epochs or (30 if args.long else 6)
     num_samples = args.num_samples or (200 if args.long else 100)
     num_synthetic = 64 if args.long else 16
-    cat_seeds = [0, 1, 2] if args.long else [0, 1]
+    train_seeds = [0, 1, 2] if args.long else [0, 1]
+    held_out = args.test_on
+    trained_on = "cat" if held_out == "michael" else "michael"
+    poses = {"cat": ["cat0", "cat1"], "michael": ["michael1", "michael2"]}
     os.makedirs(args.output, exist_ok=True)
     warnings.filterwarnings("ignore", category=RuntimeWarning, module="unispec_torch")
 
@@ -225,20 +233,20 @@ def main() -> None:
     pre = preprocess(num_samples, 64, args.cache)
     train = [SyntheticPairs(num_synthetic, resolution=1, pre_transform=pre, seed=args.seed)[i]
              for i in range(num_synthetic)]
-    cat = remeshed_family("cat", ["cat0", "cat1"], cat_seeds, 3000)
-    train_cat = family_pairs(cat, pre, cross_only=False)
+    family = remeshed_family(trained_on, poses[trained_on], train_seeds, 3000)
+    train_tosca = family_pairs(family, pre, cross_only=False)
     val = [SyntheticPairs(8, resolution=1, pre_transform=pre, seed=1000 + args.seed)[i]
            for i in range(8)]
-    # test seeds differ from every training seed; michael is never seen in training
-    michael = remeshed_family("michael", ["michael1", "michael2"], [101, 102], 5000)
-    test = family_pairs(michael, pre, cross_only=True)
-    if args.full_michael:
-        test.append(full_resolution_pair("michael1", "michael2", "michael", pre))
+    # the held-out family is never seen in training (other remeshing seeds as well)
+    test_family = remeshed_family(held_out, poses[held_out], [101, 102], 5000)
+    test = family_pairs(test_family, pre, cross_only=True)
+    if args.full_resolution:
+        test.append(full_resolution_pair(*poses[held_out], held_out, pre))
     # orientation-consistent anchors (from the HKS) for the rows with the geodesic field
     anchors = PairAnchors(cache=args.cache)
     test = [anchors(pair) for pair in test]
-    print(f"data: {len(train)} synthetic + {len(train_cat)} cat training pairs, {len(val)} "
-          f"validation, {len(test)} michael test pairs, {num_samples} samples "
+    print(f"data: {len(train)} synthetic + {len(train_tosca)} {trained_on} training pairs, "
+          f"{len(val)} validation, {len(test)} {held_out} test pairs, {num_samples} samples "
           f"(prepared in {time.perf_counter() - t0:.0f} s)")
 
     net = SpectralFeatureNet(in_channels=16, width=32, out_channels=16, num_blocks=2)
@@ -249,6 +257,8 @@ def main() -> None:
     model = LearnedFeatureCorrespondence(net, train_layer)
     learned_eval = LearnedFeatureCorrespondence(net, eval_layer)
     baseline = LearnedFeatureCorrespondence(PlainHKS(), eval_layer)
+    # the same network before training: tells what training adds over the architecture
+    untrained = LearnedFeatureCorrespondence(copy.deepcopy(net), eval_layer)
     optimizer = torch.optim.Adam(net.parameters(), lr=args.lr)
     rng = np.random.default_rng(args.seed)
 
@@ -257,12 +267,19 @@ def main() -> None:
     base_val = mean_row(evaluate(baseline, val, args.batch_size))
     print(f"validation, plain HKS: D_avg {base_val['D_avg']:.4f}  AUC {base_val['auc']:.3f}  "
           f"AUC(sym) {base_val['auc_sym']:.3f}  flips {base_val['flip_rate']:.2f}")
+    rows = mean_row(evaluate(learned_eval, val, args.batch_size))
+    for key, value in (("epoch", 0), ("train_loss", float("nan")), ("val_D_avg", rows["D_avg"]),
+                       ("val_auc", rows["auc"]), ("val_flip", rows["flip_rate"]),
+                       ("val_auc_sym", rows["auc_sym"])):
+        history[key].append(value)
+    print(f"epoch   0  (untrained)         val D_avg {rows['D_avg']:.4f}  AUC {rows['auc']:.3f}  "
+          f"AUC(sym) {rows['auc_sym']:.3f}  flips {rows['flip_rate']:.2f}")
     step_times = []
     for epoch in range(epochs):
         model.train()
         losses = []
         groups = list(batches(train, args.batch_size, rng)) + list(
-            batches(train_cat, args.batch_size, rng))
+            batches(train_tosca, args.batch_size, rng))
         for i in rng.permutation(len(groups)):
             batch = collate_pairs(groups[i])
             start = time.perf_counter()
@@ -286,14 +303,15 @@ def main() -> None:
               f"flips {rows['flip_rate']:.2f}")
 
     synthetic_steps = [t for synthetic, t in step_times if synthetic]
-    cat_steps = [t for synthetic, t in step_times if not synthetic]
+    tosca_steps = [t for synthetic, t in step_times if not synthetic]
     print(f"time per training step (forward+backward+update), batch of 8 pairs, "
           f"{num_samples} samples, {args.threads} threads: synthetic (~900 vertices) median "
           f"{np.median(synthetic_steps):.2f} s"
-          + (f", cat remeshed (~3K vertices) median {np.median(cat_steps):.2f} s"
-             if cat_steps else ""))
+          + (f", {trained_on} remeshed (~3K vertices) median {np.median(tosca_steps):.2f} s"
+             if tosca_steps else ""))
 
-    print("\nheld-out test: TOSCA michael (never seen in training), same layer, hard assignment;"
+    print(f"\nheld-out test: TOSCA {held_out} (never seen in training), same layer, hard "
+          "assignment;"
           " D_avg/D_max/floor in units of the target's geodesic diameter")
     header = (f"{'features':<16}{'pairs':>6}{'D_avg':>8}{'D_max':>8}{'floor':>8}"
               f"{'ratio':>8}{'AUC':>7}{'AUC sym':>9}{'flips':>7}")
@@ -301,6 +319,7 @@ def main() -> None:
     table = {}
     evaluators = (
         ("plain HKS", baseline),
+        ("untrained net", untrained),
         ("learned", learned_eval),
         # the paper's f = [h; lambda y] with the anchors' geodesic field, lambda as the matcher
         ("HKS + field", LearnedFeatureCorrespondence(PlainHKS(), eval_layer, field_weight=3.0)),
@@ -313,7 +332,7 @@ def main() -> None:
         print(f"{label:<16}{len(rows):>6}{r['D_avg']:>8.4f}{r['D_max']:>8.3f}{r['floor']:>8.4f}"
               f"{r['floor_ratio']:>8.2f}{r['auc']:>7.3f}{r['auc_sym']:>9.3f}"
               f"{r['flip_rate']:>7.2f}")
-    print("per pair (floor ratio / AUC), features only: " + "; ".join(
+    print("per pair (floor ratio / AUC), features only:\n  " + "\n  ".join(
         f"{a['name']}: HKS {a['floor_ratio']:.2f}/{a['auc']:.3f}, learned "
         f"{b['floor_ratio']:.2f}/{b['auc']:.3f}"
         for a, b in zip(table["plain HKS"], table["learned"])))
@@ -338,9 +357,9 @@ def plot(history, base_val, path: str) -> None:
 
     fig, axes = plt.subplots(1, 3, figsize=(14, 4))
     steps = np.arange(1, len(history["step_loss"]) + 1)
-    per_epoch = len(steps) / max(len(history["epoch"]), 1)
+    per_epoch = len(steps) / max(len(history["epoch"]) - 1, 1)
     axes[0].plot(steps / per_epoch, history["step_loss"], alpha=0.35, label="per step")
-    axes[0].plot(history["epoch"], history["train_loss"], "o-", label="epoch mean")
+    axes[0].plot(history["epoch"][1:], history["train_loss"][1:], "o-", label="epoch mean")
     axes[0].set(xlabel="epoch", ylabel="expected geodesic error / diameter",
                 title="training loss (mirror-tolerant)")
     axes[0].legend()

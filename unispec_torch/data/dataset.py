@@ -35,11 +35,12 @@ Example:
     >>> from unispec_torch.mesh.synthetic import synthetic_pair
     >>> root = Path(tempfile.mkdtemp())
     >>> (root / "raw").mkdir()
-    >>> for m in synthetic_pair(0, resolution=0):
+    >>> meshes = synthetic_pair(0, resolution=0)
+    >>> for m in meshes:
     ...     _ = m.to_trimesh().export(root / "raw" / f"{m.name}.off")
     >>> dataset = MeshPairDataset(root, log=False)
-    >>> len(dataset), dataset[0].gt_index_s.shape
-    (2, torch.Size([266]))
+    >>> len(dataset), dataset[0].gt_index_s.shape[0] == meshes[0].num_vertices
+    (2, True)
 """
 
 from __future__ import annotations

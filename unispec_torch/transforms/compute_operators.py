@@ -33,9 +33,10 @@ class ComputeOperators(BaseTransform):
         >>> import torch
         >>> from unispec_torch.mesh.synthetic import articulated_shape
         >>> from unispec_torch.transforms import ComputeOperators, mesh_to_data
-        >>> data = ComputeOperators(k=20)(mesh_to_data(articulated_shape(resolution=0)))
-        >>> data.evals.shape, data.evecs.shape, data.evecs.dtype
-        (torch.Size([20]), torch.Size([266, 20]), torch.float32)
+        >>> mesh = articulated_shape(resolution=0)
+        >>> data = ComputeOperators(k=20)(mesh_to_data(mesh))
+        >>> data.evals.shape, data.evecs.shape == (mesh.num_vertices, 20), data.evecs.dtype
+        (torch.Size([20]), True, torch.float32)
     """
 
     def __init__(self, k: int = 100, *, method: str = "robust", cache=None) -> None:

@@ -33,9 +33,10 @@ class HeatKernelSignature(BaseTransform):
     Example:
         >>> from unispec_torch.mesh.synthetic import articulated_shape
         >>> from unispec_torch.transforms import ComputeOperators, mesh_to_data
-        >>> data = ComputeOperators(k=20)(mesh_to_data(articulated_shape(resolution=0)))
-        >>> HeatKernelSignature(num_times=8)(data).hks.shape
-        torch.Size([266, 8])
+        >>> mesh = articulated_shape(resolution=0)
+        >>> data = ComputeOperators(k=20)(mesh_to_data(mesh))
+        >>> HeatKernelSignature(num_times=8)(data).hks.shape == (mesh.num_vertices, 8)
+        True
     """
 
     def __init__(

@@ -32,10 +32,10 @@ class SampleGeodesics(BaseTransform):
     Example:
         >>> from unispec_torch.mesh.synthetic import articulated_shape
         >>> from unispec_torch.transforms import SamplePoints, mesh_to_data
-        >>> data = SamplePoints(10)(mesh_to_data(articulated_shape(resolution=0)))
-        >>> data = SampleGeodesics(to="both")(data)
-        >>> data.sample_dist.shape, data.sample_vertex_dist.shape
-        (torch.Size([10, 10]), torch.Size([10, 266]))
+        >>> mesh = articulated_shape(resolution=0)
+        >>> data = SampleGeodesics(to="both")(SamplePoints(10)(mesh_to_data(mesh)))
+        >>> data.sample_dist.shape, data.sample_vertex_dist.shape == (10, mesh.num_vertices)
+        (torch.Size([10, 10]), True)
     """
 
     def __init__(self, to: str = "samples", *, method: str = "heat", cache=None) -> None:
