@@ -12,14 +12,20 @@ matches, and prints
   target's geodesic diameter and by ``sqrt(area)``, AUC of the cumulative curve on
   ``[0, 0.25]`` (diameter-normalised), the symmetric flip rate (``.sym`` maps), and the ratio
   dense mean / sparse D_avg;
-- the dense step's wall time (median of ``--repeats`` runs) and its peak extra resident
-  memory (RSS sampled every 10 ms, above the level before the step).
+- the dense step's wall and CPU time (medians of ``--repeats`` runs; with one thread the CPU
+  time is what an idle core would take, the wall time depends on the machine's load) and
+  its peak extra resident memory (RSS sampled every 10 ms, above the level before the step).
 
 Errors come from heat-method distances of the ground-truth vertices, computed in chunks
 (:func:`unispec_torch.dense.dense_geodesic_errors`), never an ``N x N`` matrix. On a
 remeshed target every source vertex is evaluated (its ground-truth vertices are the at most
 5K target vertices); on a full-resolution target a seeded random subset of
 ``--eval-subset`` source vertices is evaluated (say so when quoting).
+
+With ``--simulated r`` (default 0.04) each target also gets a row ``simulated``: the dense
+step from sparse matches of a known quality (each source sample's true vertex moved to a
+random target vertex within ``r`` diameters), which separates the dense step from the
+sparse matcher's failures (michael: its anchors turn the body around, issue 4).
 
 Pictures (``--plot-dir``): colour by source position carried to the target through the dense
 map (:func:`unispec_torch.viz.plot_texture_transfer`), for each pair and for a camel pair
@@ -89,16 +95,16 @@ class PeakMemory:
         self.extra = self.peak - self.base
 
 
-def run_dense(result, repeats: int, options: dict):
-    """The dense step on a match result, ``repeats`` times: (point map, median s, peak bytes)."""
+def run_dense(result, repeats: int, options: dict, matches=None):
+    """The dense step, ``repeats`` times: (result, median wall s, median CPU s, peak bytes)."""
     ops_s = result.source_operators.to_torch(torch.float32)
     ops_t = result.target_operators.to_torch(torch.float32)
     samples = torch.as_tensor(result.source_samples)
-    matches = torch.as_tensor(result.matches)
-    times, peaks = [], []
+    matches = torch.as_tensor(result.matches if matches is None else matches)
+    times, cpu, peaks = [], [], []
     for _ in range(repeats):
         with PeakMemory() as mem:
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             dense = dense_correspondence(
                 ops_s["evals"],
                 ops_s["evecs"],
@@ -112,8 +118,23 @@ def run_dense(result, repeats: int, options: dict):
                 **options,
             )
             times.append(time.perf_counter() - t0)
+            cpu.append(time.process_time() - c0)
         peaks.append(mem.extra)
-    return dense, statistics.median(times), max(peaks)
+    return dense, statistics.median(times), statistics.median(cpu), max(peaks)
+
+
+def simulated_matches(result, gt, solver, diameter, radius, seed):
+    """Sparse matches of a known quality: each source sample's true vertex moved to a random
+    target vertex within ``radius * diameter`` (geodesic) of it (mean error ~ radius / 1.5)."""
+    rng = np.random.default_rng(seed)
+    truth = gt[result.source_samples]
+    dist = solver.distances(truth)
+    out = np.empty(len(truth), dtype=np.int64)
+    for row, d in enumerate(dist):
+        near = np.flatnonzero(d <= radius * diameter)
+        out[row] = rng.choice(near)
+    errors = dist[np.arange(len(truth)), out] / diameter
+    return out, float(errors.mean())
 
 
 def evaluate_dense(point_map, gt, sym_t, solver, diameter, sqrt_area, subset, seed):
@@ -147,6 +168,13 @@ def main():
     parser.add_argument("--eval-subset", type=int, default=2000)
     parser.add_argument("--variants", nargs="*", default=["shuffled", "remeshed"])
     parser.add_argument("--plot-dir", type=Path, default=None)
+    parser.add_argument(
+        "--simulated",
+        type=float,
+        default=0.04,
+        help="also run the dense step from simulated sparse matches (true vertex moved up to "
+        "this fraction of the diameter); 0 = off",
+    )
     parser.add_argument("--camel", nargs="*", default=["camel-gallop-01", "camel-gallop-06"])
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
@@ -157,7 +185,7 @@ def main():
     )
     header = (
         f"  {'target':16s} {'sparse D_avg/D_max flips':>25s} | {'dense mean/max (diam)':>21s} "
-        f"{'mean/max (sqrtA)':>16s}  AUC   flips  dense/sparse  eval_n  dense_s  peak_MiB  "
+        f"{'mean/max (sqrtA)':>16s}  AUC   flips  dense/sparse  eval_n  wall_s  cpu_s  peak_MiB  "
         f"match_s"
     )
     for name in args.pairs:
@@ -180,7 +208,7 @@ def main():
             diameter = geodesic_diameter(solver)
             sym_t = mirror_on(target, target_in, gt, sym)
             sparse = evaluate_match(result, gt, sym_t, solver=solver, diameter=diameter)
-            dense, dense_s, peak = run_dense(result, args.repeats, options)
+            dense, dense_s, dense_cpu, peak = run_dense(result, args.repeats, options)
             pm = dense.point_map.numpy()
             subset = None if target.num_vertices <= 10_000 else args.eval_subset
             d = evaluate_dense(
@@ -190,10 +218,35 @@ def main():
                 f"  {label:16s} {sparse['D_avg']:.4f}/{sparse['D_max']:.4f} "
                 f"{sparse['flip_rate']:5.3f}   | {d['mean']:.4f}/{d['max']:.4f}         "
                 f"{d['mean_area']:.4f}/{d['max_area']:.4f}  {d['auc']:.3f} {d['flip']:.3f}   "
-                f"{d['mean'] / sparse['D_avg']:.2f}        {d['evaluated']:6d}  {dense_s:6.2f}  "
+                f"{d['mean'] / sparse['D_avg']:.2f}        {d['evaluated']:6d}  {dense_s:6.2f} "
+                f"{dense_cpu:6.2f}  "
                 f"{peak / 2**20:7.0f}  {match_s:6.1f}",
                 flush=True,
             )
+            if args.simulated > 0:
+                # the dense step from sparse matches of a set quality (the matcher's own are
+                # mirrored on michael, see issue 4): true vertex + random geodesic offset
+                fake, fake_avg = simulated_matches(
+                    result, gt, solver, diameter, args.simulated, args.seed
+                )
+                sim, sim_s, sim_cpu, sim_peak = run_dense(result, 1, options, fake)
+                e = evaluate_dense(
+                    sim.point_map.numpy(),
+                    gt,
+                    sym_t,
+                    solver,
+                    diameter,
+                    float(np.sqrt(target.area)),
+                    subset,
+                    args.seed,
+                )
+                print(
+                    f"  {'  simulated':16s} {fake_avg:.4f}/  -    -       | {e['mean']:.4f}/"
+                    f"{e['max']:.4f}         {e['mean_area']:.4f}/{e['max_area']:.4f}  "
+                    f"{e['auc']:.3f} {e['flip']:.3f}   {e['mean'] / fake_avg:.2f}        "
+                    f"{e['evaluated']:6d}  {sim_s:6.2f} {sim_cpu:6.2f}  {sim_peak / 2**20:7.0f}",
+                    flush=True,
+                )
             stages = ", ".join(f"{k} {v:.2f}" for k, v in dense.timings.items())
             print(f"    [dense stages (s), last run: {stages}]")
             if args.plot_dir is not None:
@@ -218,7 +271,7 @@ def main():
         t0 = time.perf_counter()
         result = ShapeMatcher("default", num_samples=args.num_samples).match(source, target)
         match_s = time.perf_counter() - t0
-        dense, dense_s, _ = run_dense(result, 1, options)
+        dense, dense_s, dense_cpu, _ = run_dense(result, 1, options)
         path = args.plot_dir / "dense_camel.png"
         plot_texture_transfer(
             source,
