@@ -337,10 +337,17 @@ def main() -> None:
         f"{b['floor_ratio']:.2f}/{b['auc']:.3f}"
         for a, b in zip(table["plain HKS"], table["learned"])))
     learned, plain = mean_row(table["learned"]), mean_row(table["plain HKS"])
-    verdict = ("learned features beat plain HKS" if learned["floor_ratio"] < plain["floor_ratio"]
-               and learned["auc"] > plain["auc"] else "learned features do NOT beat plain HKS")
-    print(f"verdict on the held-out pairs: {verdict} (floor ratio {plain['floor_ratio']:.2f} -> "
-          f"{learned['floor_ratio']:.2f}, AUC {plain['auc']:.3f} -> {learned['auc']:.3f})")
+    initial = mean_row(table["untrained net"])
+
+    def beats(a, b):
+        return a["floor_ratio"] < b["floor_ratio"] and a["auc"] > b["auc"]
+
+    for name, other in (("plain HKS", plain), ("the untrained network", initial)):
+        verdict = "beat" if beats(learned, other) else "do NOT beat"
+        print(f"verdict on the held-out pairs: the learned features {verdict} {name} "
+              f"(floor ratio {other['floor_ratio']:.2f} -> {learned['floor_ratio']:.2f}, "
+              f"AUC {other['auc']:.3f} -> {learned['auc']:.3f}, AUC with flips allowed "
+              f"{other['auc_sym']:.3f} -> {learned['auc_sym']:.3f})")
 
     plot(history, base_val, os.path.join(args.output, "training_curve.png"))
     torch.save({"state_dict": net.state_dict(), "history": history, "table": table},
