@@ -254,13 +254,13 @@ def main():
 
                 args.plot_dir.mkdir(parents=True, exist_ok=True)
                 path = args.plot_dir / f"dense_{name}_{label.split()[0]}.png"
+                pulled = run_dense(result, 1, {**options, "inverse": True})[0].inverse_map
                 plot_texture_transfer(
                     source,
                     target,
-                    pm,
+                    pulled.numpy(),
                     path,
-                    direction="source_to_target",
-                    title=f"{a} -> {b} ({label}): dense map",
+                    title=f"{a} -> {b} ({label}): dense map, pulled back to every target vertex",
                 )
                 print(f"    picture: {path}")
     if args.plot_dir is not None and args.camel:
@@ -271,19 +271,18 @@ def main():
         t0 = time.perf_counter()
         result = ShapeMatcher("default", num_samples=args.num_samples).match(source, target)
         match_s = time.perf_counter() - t0
-        dense, dense_s, dense_cpu, _ = run_dense(result, 1, options)
+        dense, dense_s, dense_cpu, _ = run_dense(result, 1, {**options, "inverse": True})
         path = args.plot_dir / "dense_camel.png"
         plot_texture_transfer(
             source,
             target,
-            dense.point_map.numpy(),
+            dense.inverse_map.numpy(),
             path,
-            direction="source_to_target",
-            title=f"{args.camel[0]} -> {args.camel[1]}: dense map",
+            title=f"{args.camel[0]} -> {args.camel[1]}: dense map, pulled back",
         )
         print(
             f"\n== camel {args.camel[0]} -> {args.camel[1]}: match {match_s:.1f} s, dense "
-            f"{dense_s:.2f} s; picture: {path}"
+            f"(with the inverse map) {dense_s:.2f} s wall / {dense_cpu:.2f} s CPU; picture: {path}"
         )
     print(
         f"\nprocess peak RSS {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20:.2f} GiB; "

@@ -99,10 +99,12 @@ def test_exact_recovery_of_a_vertex_permutation(synthetic):
             num_subset=n,
             step=5,
             search=search,
+            inverse=True,
         )
         assert result.point_map.dtype == torch.long and result.point_map.shape == (n,)
         # target vertex point_map[i] is source vertex perm[point_map[i]]: must be i itself
         assert torch.equal(perm[result.point_map], torch.arange(n)), search
+        assert torch.equal(result.inverse_map, perm), search
         assert result.functional_map.shape == (30, 30)
 
 

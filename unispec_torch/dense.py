@@ -843,6 +843,9 @@ class DenseMap:
         landmark_weights: float ``[P]``, the robust weights the landmark fit ended with
             (near 0: a sparse match that disagrees with the rest).
         face, barycentric: long ``[N_s]`` and float ``[N_s, 3]`` when ``precise=True``.
+        inverse_map: long ``[N_t]``, source vertex of every target vertex, when
+            ``inverse=True`` (the same metric searched the other way; for pull-backs such as
+            texture transfer, where every target vertex needs a value).
         timings: seconds per stage.
     """
 
@@ -852,6 +855,7 @@ class DenseMap:
     landmark_weights: Tensor
     face: Tensor | None = None
     barycentric: Tensor | None = None
+    inverse_map: Tensor | None = None
     timings: dict = field(default_factory=dict)
 
 
@@ -883,6 +887,7 @@ def dense_correspondence(
     probes: int = 16,
     exact_limit: int = 50_000_000,
     precise: bool = False,
+    inverse: bool = False,
     seed: int = 0,
     max_block: int = MAX_BLOCK,
 ) -> DenseMap:
@@ -916,6 +921,7 @@ def dense_correspondence(
             with ``probes`` cells, then the edge descent when ``faces_t`` is given) or
             ``"auto"`` (exact up to ``exact_limit`` vertex pairs ``N_s N_t``, cells above).
         precise: also compute face + barycentric coordinates (needs ``faces_t``).
+        inverse: also the target -> source map (``DenseMap.inverse_map``).
         seed: seed of the random subsets.
         max_block: largest distance block held at once.
 
@@ -1035,8 +1041,9 @@ def dense_correspondence(
         damp = torch.exp(-0.5 * spectral_damping * ev_t[:final_size] / ev_t[final_size - 1])
         query, reference = query * damp, reference * damp
     point_map = search(query, reference, cent_t, neighbors)
+    inverse_map = search(reference, query, cent_s, None) if inverse else None
     timings["point_map"] = time.perf_counter() - clock
-    result = DenseMap(point_map, C, C0, landmark_w, timings=timings)
+    result = DenseMap(point_map, C, C0, landmark_w, inverse_map=inverse_map, timings=timings)
     if precise:
         clock = time.perf_counter()
         result.face, result.barycentric = precise_map(
@@ -1141,6 +1148,7 @@ _DEFAULTS = {
     "probes": 16,
     "exact_limit": 50_000_000,
     "precise": False,
+    "inverse": False,
     "seed": 0,
     "max_block": MAX_BLOCK,
 }
