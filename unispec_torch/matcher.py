@@ -80,7 +80,8 @@ class MatcherConfig:
     SLH affinity only: ablations).
 
     Anchors: ``anchor_features``, ``anchor_candidates``, ``anchor_tolerance``,
-    ``max_anchors``, ``use_orientation`` (see :func:`~unispec_torch.anchors.find_anchors`).
+    ``max_anchors``, ``anchor_grow`` (triples grown to full sets), ``use_orientation``
+    (see :func:`~unispec_torch.anchors.find_anchors`).
 
     Refinement / outliers: ``refine`` (vertex-level), ``refine_passes``, ``refine_radius`` (in
     sample spacings), ``refine_scale`` (locality of the reference weights, units of
@@ -93,7 +94,7 @@ class MatcherConfig:
     """
 
     num_samples: int = 200
-    num_eigenpairs: int = 100
+    num_eigenpairs: int = 50
     hks_num_times: int = 16
     sampling: str = "fps"
     seed: int = 0
@@ -110,6 +111,7 @@ class MatcherConfig:
     anchor_candidates: int = 6
     anchor_tolerance: float = 0.08
     max_anchors: int = 16
+    anchor_grow: int = 24
     use_orientation: bool = True
     refine: bool = True
     refine_passes: int = 2
@@ -187,6 +189,8 @@ no SLH (d 30)                               0.072/0.98
 refine scale .10 / .15 / .25                final 0.023/0.085, 0.026/0.092, 0.031/0.096 (shuffled)
 outlier factor 2 (scale .15)                final 0.026/0.092 m0.95
 assignment on signatures, + refinement      hard 0.041/0.40, final 0.028/0.153 m0.965
+num_eigenpairs 100 -> 50 (default) / 30    final 0.022/0.081, 0.024/0.076 / 0.025/0.128, 0.025/0.082
+  (eigsh on cat: 5.0 s -> 2.2 s CPU)
 Full tables: notes/issue-4.md.
 """
 
@@ -589,6 +593,7 @@ class ShapeMatcher:
             num_candidates=cfg.anchor_candidates,
             tolerance=cfg.anchor_tolerance,
             max_anchors=cfg.max_anchors,
+            num_grow=cfg.anchor_grow,
             use_orientation=cfg.use_orientation,
         )
 
