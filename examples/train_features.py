@@ -208,6 +208,8 @@ def main() -> None:
     parser.add_argument("--num-samples", type=int, default=None)
     parser.add_argument("--batch-size", type=int, default=8)
     parser.add_argument("--lr", type=float, default=3e-3)
+    parser.add_argument("--temperature", type=float, default=0.1,
+                        help="Sinkhorn temperature of the training layer (relative to the cost)")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--test-on", choices=["michael", "cat"], default="michael",
@@ -252,7 +254,7 @@ def main() -> None:
     net = SpectralFeatureNet(in_channels=16, width=32, out_channels=16, num_blocks=2)
     # temperature 0.1: at 0.05 the float32 plan is nearly a permutation and the implicit
     # Sinkhorn backward becomes singular (see /work/notes/requests.md)
-    train_layer = UnifiedSpectralCorrespondence(hard=False, temperature=0.1)
+    train_layer = UnifiedSpectralCorrespondence(hard=False, temperature=args.temperature)
     eval_layer = UnifiedSpectralCorrespondence(soft=False)
     model = LearnedFeatureCorrespondence(net, train_layer)
     learned_eval = LearnedFeatureCorrespondence(net, eval_layer)
