@@ -1,8 +1,10 @@
 """Time the batched correspondence layer: forward and forward + backward per batch.
 
-B = 1, 8, 32 pairs of 200 samples (float32), on the CPU and on CUDA when present. Each
-pair is a noisy, permuted copy of a random point cloud with geodesic-field-like features
-(distances to 6 anchors), so Sinkhorn and the eigensolver see realistic inputs. Prints a
+B = 1, 8, 32 pairs of 200 samples (float32), on the CPU and on CUDA when present. The
+pairs are one synthetic near-isometric mesh pair (two poses of the procedural animal,
+HKS + geodesic field to 6 known anchors) with the target samples shuffled per pair, so
+Sinkhorn and the eigensolver see realistic inputs; "hard acc" is the fraction of exact
+sample matches (bounded by the sampling: independent poses, same sample vertices). Prints a
 Markdown table of medians over ``--repeats`` runs (after one warm-up run): wall time and
 the process's CPU time (summed over its threads; on a shared machine the wall time also
 counts waiting for a core). "forward" includes the exact assignment (scipy, CPU);
@@ -43,20 +45,52 @@ import torch  # noqa: E402
 from unispec_torch.nn import UnifiedSpectralCorrespondence  # noqa: E402
 
 
+def _mesh_pair(n: int, seed: int):
+    """Per-sample tensors of one synthetic near-isometric pair (two poses of the procedural
+    animal, ground truth = identity on vertices): HKS (scaled, log) + geodesic field to 6
+    anchors, block-normalised, and the within-shape geodesic matrices."""
+    import numpy as np
+
+    from unispec_torch import functional as F
+    from unispec_torch.mesh import GeodesicSolver, compute_operators, farthest_point_sampling
+    from unispec_torch.mesh.synthetic import synthetic_pair
+
+    source, target = synthetic_pair(seed, resolution=1, asymmetry=0.3)
+    samples, _ = farthest_point_sampling(source, n)
+    order = np.random.default_rng(seed).permutation(n)  # target sample j = source order[j]
+    per_shape = []
+    for mesh, idx in ((source, samples), (target, samples[order])):
+        ops = compute_operators(mesh, k=60)
+        D = GeodesicSolver(mesh).distances(idx)[:, idx]
+        per_shape.append((ops, torch.tensor(0.5 * (D + D.T))[None], idx))
+    anchors = [np.arange(6), np.argsort(order)[:6]]
+    hks, field = [], []
+    for (ops, D, idx), anc in zip(per_shape, anchors):
+        evecs = torch.tensor(ops.evecs[idx])[None]
+        hks.append(F.heat_kernel_signature(torch.tensor(ops.evals)[None], evecs, log=True))
+        field.append(F.geodesic_field(D[:, :, anc], D.amax((1, 2))))
+    fs, ft = F.combine_signature_pair(hks[0], field[0], hks[1], field[1], 1.0)
+    return [fs[0], ft[0], per_shape[0][1][0], per_shape[1][1][0]], torch.tensor(np.argsort(order))
+
+
 def make_batch(B: int, n: int, device: str, seed: int = 0):
-    """Random point clouds, their permuted noisy copies, anchor-distance features."""
+    """B copies of one synthetic mesh pair, each with its target samples shuffled anew.
+
+    Returns ``[fs, ft, ds, dt]`` (float32 on ``device``) and ``truth [B, n]`` (the target
+    sample of each source sample)."""
+    (fs, ft, ds, dt), truth = _mesh_pair(n, seed)
     gen = torch.Generator().manual_seed(seed)
-    x = torch.randn(B, n, 3, generator=gen) * torch.tensor([1.0, 0.6, 0.3])
-    perm = torch.stack([torch.randperm(n, generator=gen) for _ in range(B)])
-    y = torch.gather(x, 1, perm.unsqueeze(-1).expand(-1, -1, 3))
-    y = y + 0.01 * torch.randn(B, n, 3, generator=gen)
-    ds, dt = torch.cdist(x, x), torch.cdist(y, y)
-    anchors = torch.arange(6)
-    inverse = torch.argsort(perm, -1)[:, anchors]  # where the anchors went in the target
-    fs = ds[:, :, anchors] / ds.amax((1, 2), keepdim=True)
-    ft = torch.gather(dt, 2, inverse.unsqueeze(1).expand(-1, n, -1)) / dt.amax((1, 2), keepdim=True)
-    tensors = [fs, ft, ds, dt]
-    return [t.to(device=device, dtype=torch.float32) for t in tensors], perm.to(device)
+    out = [[], [], [], []]
+    truths = []
+    for _ in range(B):
+        perm = torch.randperm(n, generator=gen)  # new target sample k = old sample perm[k]
+        out[0].append(fs)
+        out[1].append(ft[perm])
+        out[2].append(ds)
+        out[3].append(dt[perm][:, perm])
+        truths.append(torch.argsort(perm)[truth])
+    tensors = [torch.stack(t).to(device=device, dtype=torch.float32) for t in out]
+    return tensors, torch.stack(truths).to(device)
 
 
 def _sync(device: str) -> None:
@@ -65,10 +99,9 @@ def _sync(device: str) -> None:
 
 
 def time_setting(B: int, device: str, repeats: int) -> tuple[float, ...]:
-    (fs, ft, ds, dt), perm = make_batch(B, ARGS.samples, device)
+    (fs, ft, ds, dt), truth = make_batch(B, ARGS.samples, device)
     layer = UnifiedSpectralCorrespondence(dim=ARGS.dim, hard=True)
     soft_layer = UnifiedSpectralCorrespondence(dim=ARGS.dim, hard=False)
-    truth = torch.argsort(perm, -1)
 
     def forward():
         return layer(fs, ft, ds, dt)

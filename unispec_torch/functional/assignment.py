@@ -79,38 +79,29 @@ def _sinkhorn_potentials(
     max_iter: int,
     tol: float,
     block: int = 10,
-    anneal_block: int = 3,
 ) -> tuple[Tensor, Tensor, int]:
-    """Potentials ``f, g`` with ``P = exp((f_i + g_j - C_ij) / eps)``, ``eps -> 1``, having
-    marginals ``a, b``.
+    """Potentials ``f, g`` with ``P = exp(f_i + g_j - C_ij)`` having marginals ``a, b``.
 
-    Stabilised scaling (Schmitzer 2019) with epsilon scaling: blocks of cheap
+    Stabilised scaling (Schmitzer 2019): one exact log-domain step, then blocks of cheap
     matrix-vector scaling iterations whose factors are absorbed into the log potentials
-    after every block (the kernel never under- or overflows), at a temperature that starts
-    at each pair's cost range and halves every ``anneal_block`` iterations down to 1 (warm
-    starts make the sharp problem converge in far fewer iterations). Everything is per
-    pair: a pair stops changing once its row marginals are within ``tol``, so a pair gives
-    the same result alone or in any batch. A block that produced a non-finite factor is
-    redone in the log domain.
+    after every block, so the kernel never under- or overflows. (Epsilon scaling was tried
+    and dropped: on embedding costs its warm start converged about 10x slower than this
+    plain start.) Everything is per pair: a pair stops changing once its row marginals are
+    within ``tol``, so a pair gives the same result alone or in any batch. A block that
+    produced a non-finite factor is redone in the log domain.
     """
     B = C.shape[0]
     Cm = C.masked_fill(~valid, torch.inf)
     a, b = log_a.exp() * row_valid, log_b.exp() * col_valid
-    span = C.masked_fill(~valid, 0.0).abs().amax((1, 2)).clamp_min(1.0)
-    max_halvings = min(60, max(0, (max_iter // 2) // anneal_block))
-    eps = torch.minimum(span, torch.full_like(span, 2.0**max_halvings)).view(B, 1, 1)
-    eps_row = eps.view(B, 1)
-    # at the first temperature (the cost range) exp(-C / eps) >= 1/e: zero potentials are safe
-    f = torch.zeros_like(log_a)
-    g = torch.zeros_like(log_b)
+    f = torch.where(row_valid, log_a - _log_sum_exp(-Cm, -1), 0.0)
+    g = torch.where(col_valid, log_b - _log_sum_exp(f.unsqueeze(-1) - Cm, -2), 0.0)
     threshold = torch.finfo(C.dtype).eps ** 2  # see flush_tiny: keep subnormals out of K
     running = torch.ones(B, dtype=torch.bool, device=C.device)
     tiny = torch.finfo(C.dtype).tiny
-    done = 0
+    done = 1
     while done < max_iter and bool(running.any()):
-        annealing = eps.view(B) > 1.0
-        steps = min(anneal_block if bool(annealing.any()) else block, max_iter - done)
-        K = torch.add(f.unsqueeze(-1), g.unsqueeze(-2)).sub_(Cm).div_(eps).exp_()
+        steps = min(block, max_iter - done)
+        K = torch.add(f.unsqueeze(-1), g.unsqueeze(-2)).sub_(Cm).exp_()
         K.masked_fill_(K < threshold, 0.0)
         u = torch.ones_like(f)
         v = torch.ones_like(g)
@@ -120,31 +111,20 @@ def _sinkhorn_potentials(
         done += steps
         bad = ~(torch.isfinite(u).all(-1) & torch.isfinite(v).all(-1) & (u > 0).all(-1))
         row_err = (u * (K @ v.unsqueeze(-1)).squeeze(-1) - a).abs()
-        f_new = f + eps_row * torch.log(u)
-        g_new = g + eps_row * torch.log(v)
+        f_new = f + torch.log(u)
+        g_new = g + torch.log(v)
         if bool(bad.any()):  # rare: redo this block in the log domain for those pairs
             fl, gl = f, g
             for _ in range(steps):
-                fl = torch.where(
-                    row_valid,
-                    eps_row * (log_a - _log_sum_exp((gl.unsqueeze(-2) - Cm) / eps, -1)),
-                    0.0,
-                )
-                gl = torch.where(
-                    col_valid,
-                    eps_row * (log_b - _log_sum_exp((fl.unsqueeze(-1) - Cm) / eps, -2)),
-                    0.0,
-                )
-            plan = torch.exp((fl.unsqueeze(-1) + gl.unsqueeze(-2) - Cm) / eps)
+                fl = torch.where(row_valid, log_a - _log_sum_exp(gl.unsqueeze(-2) - Cm, -1), 0.0)
+                gl = torch.where(col_valid, log_b - _log_sum_exp(fl.unsqueeze(-1) - Cm, -2), 0.0)
+            plan = torch.exp(fl.unsqueeze(-1) + gl.unsqueeze(-2) - Cm)
             f_new = torch.where(bad.view(B, 1), fl, f_new)
             g_new = torch.where(bad.view(B, 1), gl, g_new)
             row_err = torch.where(bad.view(B, 1), (plan.sum(-1) - a).abs(), row_err)
         f = torch.where(running.view(B, 1), f_new, f)
         g = torch.where(running.view(B, 1), g_new, g)
-        converged = ~annealing & (row_err.masked_fill(~row_valid, 0.0).amax(-1) <= tol)
-        running = running & ~converged
-        eps = torch.where(running.view(B, 1, 1), (eps / 2.0).clamp_min(1.0), eps)
-        eps_row = eps.view(B, 1)
+        running = running & ~(row_err.masked_fill(~row_valid, 0.0).amax(-1) <= tol)
     return f, g, done
 
 
