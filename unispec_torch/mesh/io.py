@@ -473,7 +473,8 @@ def load_mesh(
     n_in, f_in = len(vertices), len(faces)
     report = MeshReport(input_vertices=n_in, input_faces=f_in)
     face_map = np.arange(f_in, dtype=np.int64)
-    report.nonmanifold_edges = int((edge_face_counts(faces) > 2).sum())
+    edge_counts = edge_face_counts(faces)
+    report.nonmanifold_edges = int((edge_counts > 2).sum())
 
     # zero-area faces (repeated corners included)
     v = vertices[faces]
@@ -525,9 +526,10 @@ def load_mesh(
         faces = new_index[faces]
         vertices, vertex_map = vertices[used], vertex_map[used]
 
-    counts = edge_face_counts(faces)
-    report.nonmanifold_edges_remaining = int((counts > 2).sum())
-    report.boundary_edges = int((counts == 1).sum())
+    if len(faces) != f_in:  # faces were removed: count again
+        edge_counts = edge_face_counts(faces)
+    report.nonmanifold_edges_remaining = int((edge_counts > 2).sum())
+    report.boundary_edges = int((edge_counts == 1).sum())
     if report.nonmanifold_edges:
         message = (
             f"{report.nonmanifold_edges} non-manifold edges (shared by more than 2 faces) in the "

@@ -145,8 +145,8 @@ def orient_faces_consistently(mesh: TriMesh) -> tuple[TriMesh, int]:
 
     report = _copy.deepcopy(mesh.report)
     report.flipped_faces += num_flipped
-    _, _, still_same = face_adjacency_parity(oriented)
-    report.orientation_conflicts = int(still_same.sum())
+    # a pair stays inconsistent when it was and neither or both faces flipped, or vice versa
+    report.orientation_conflicts = int((same ^ flip[face_a] ^ flip[face_b]).sum())
     if report.orientation_conflicts:
         report.messages.append(
             f"{report.orientation_conflicts} manifold edges cannot be oriented consistently "
