@@ -17,6 +17,10 @@ Stages (seconds):
 - ``pipeline``: load + laplacian + eig + solver + fps, what a caller needing operators,
   samples and the samples' distance fields pays (``geod`` is then not needed).
 
+Every stage is single-threaded (ARPACK runs with one BLAS thread anyway), so the default is
+``--threads 1``: on the shared 2-core machine two BLAS threads only added spinning
+(michael1 pipeline 17.0 CPU-s with 2 threads vs 15.0 with 1).
+
 Run::
 
     python examples/benchmark_geometry.py                # the three shared meshes, 3 runs
@@ -87,9 +91,7 @@ def _worker(path: str, runs: int, k: int, samples: int, threads: int) -> dict:
         sources = np.random.default_rng(0).choice(mesh.num_vertices, samples, replace=False)
         dist = timed("geod", lambda: solver.distances(sources))
         del dist
-        _, fps_dist = timed(
-            "fps", lambda: farthest_point_sampling(mesh, samples, solver=solver)
-        )
+        _, fps_dist = timed("fps", lambda: farthest_point_sampling(mesh, samples, solver=solver))
         assert np.isfinite(fps_dist).all() and np.isfinite(evecs).all()
         return wall, cpu, mesh
 
@@ -158,7 +160,7 @@ def main() -> None:
     parser.add_argument("--runs", type=int, default=3)
     parser.add_argument("--k", type=int, default=100)
     parser.add_argument("--samples", type=int, default=200)
-    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--json", action="store_true", help="also print the raw results")
     parser.add_argument("--worker", help=argparse.SUPPRESS)
     args = parser.parse_args()
@@ -187,8 +189,9 @@ def main() -> None:
             print("| " + " | ".join(row) + " |", flush=True)
     print(
         "load average (1 min) before/after each mesh: "
-        + ", ".join(f"{r['mesh']}={r['load_average'][0]:.1f}/{r['load_average'][1]:.1f}"
-                    for r in results)
+        + ", ".join(
+            f"{r['mesh']}={r['load_average'][0]:.1f}/{r['load_average'][1]:.1f}" for r in results
+        )
     )
     print("heat backends: " + ", ".join(f"{r['mesh']}={r['backend']}" for r in results))
     if args.json:
