@@ -152,3 +152,17 @@ def test_tosca_operators_finite_and_m_orthonormal(shared_data, name):
     assert ops.evals[0] == 0.0 and (ops.evals[1:] > 0).all()
     assert _m_orthonormality_error(ops) < 1e-8
     assert ops.mass.sum() == pytest.approx(mesh.area, rel=0.01)
+
+
+def test_spectrum_independent_of_vertex_order():
+    sphere = trimesh.creation.icosphere(subdivisions=3)
+    v = sphere.vertices * [1.0, 0.8, 1.6]  # no degenerate eigenvalues
+    mesh = load_mesh((v, sphere.faces))
+    perm = np.random.default_rng(2).permutation(mesh.num_vertices)
+    shuffled = load_mesh((v[perm], np.argsort(perm)[sphere.faces]))
+    a = compute_operators(mesh, k=12)
+    b = compute_operators(shuffled, k=12)
+    np.testing.assert_allclose(a.evals, b.evals, rtol=1e-9, atol=1e-12)
+    # eigenvectors agree up to sign once mapped back through the permutation
+    overlap = np.abs(np.sum(a.evecs[perm] * b.evecs * b.mass[:, None], axis=0))
+    np.testing.assert_allclose(overlap[1:], 1.0, atol=1e-6)
