@@ -49,16 +49,23 @@ def main():
     result = ShapeMatcher(args.preset, num_samples=args.num_samples).match(source, target)
     print(result.summary())
     title = f"{source.name} -> {target.name} ({args.preset})"
-    plot_correspondence(source, target, result.source_samples, result.matches,
-                        out / "matches.png", title=title)
+    plot_correspondence(
+        source, target, result.source_samples, result.matches, out / "matches.png", title=title
+    )
     print(f"wrote {out / 'matches.png'}")
     if gt is not None:
         summary = evaluate_match(result, gt, sym)
-        print(f"D_avg {summary['D_avg']:.4f}  D_max {summary['D_max']:.4f} (/diameter), "
-              f"matched {summary['matched_fraction']:.3f}, floor {summary['floor_D_avg']:.4f}, "
-              f"flip rate {summary['flip_rate']:.3f}")
-        plot_error_curves(summary["curves"], out / "matches_curves.png", title=title,
-                          xlabel="geodesic error / diameter")
+        print(
+            f"D_avg {summary['D_avg']:.4f}  D_max {summary['D_max']:.4f} (/diameter), "
+            f"matched {summary['matched_fraction']:.3f}, floor {summary['floor_D_avg']:.4f}, "
+            f"flip rate {summary['flip_rate']:.3f}"
+        )
+        plot_error_curves(
+            summary["curves"],
+            out / "matches_curves.png",
+            title=title,
+            xlabel="geodesic error / diameter",
+        )
         print(f"wrote {out / 'matches_curves.png'}")
 
 

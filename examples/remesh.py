@@ -35,8 +35,10 @@ def main():
     out = Path(args.output)
     trimesh.Trimesh(target.vertices, target.faces, process=False).export(out)
     np.savetxt(out.with_suffix(".gt"), full, fmt="%d")
-    print(f"{mesh.num_vertices} -> {target.num_vertices} vertices, {target.num_faces} faces; "
-          f"{target.report.summary()}; wrote {out} and {out.with_suffix('.gt')}")
+    print(
+        f"{mesh.num_vertices} -> {target.num_vertices} vertices, {target.num_faces} faces; "
+        f"{target.report.summary()}; wrote {out} and {out.with_suffix('.gt')}"
+    )
 
 
 if __name__ == "__main__":

@@ -110,15 +110,15 @@ def main():
     torch.set_num_threads(args.threads)
     pairs = shared_pairs() + [(Path(s).stem, Path(s), Path(t), None) for s, t in args.pair]
     variants = VARIANTS[:2] if args.quick else VARIANTS
-    header = (
-        f"  {'variant':32s} D_avg  D_max   matched floor(avg/max)  flips  wall_s  cpu_s"
-    )
+    header = f"  {'variant':32s} D_avg  D_max   matched floor(avg/max)  flips  wall_s  cpu_s"
     for name, source_path, target_path, sym_path in pairs:
         source = load_mesh(source_path)
         target_in = load_mesh(target_path)
-        print(f"\n== {name}: {source_path.name} ({source.num_vertices} v) -> {target_path.name} "
-              f"({target_in.num_vertices} v); winding repair: source "
-              f"{source.report.flipped_faces} faces, target {target_in.report.flipped_faces}")
+        print(
+            f"\n== {name}: {source_path.name} ({source.num_vertices} v) -> {target_path.name} "
+            f"({target_in.num_vertices} v); winding repair: source "
+            f"{source.report.flipped_faces} faces, target {target_in.report.flipped_faces}"
+        )
         if name in PUBLISHED:
             (sy_avg, sy_max), (p_avg, p_max) = PUBLISHED[name]
             print(f"  published: Sahillioglu-Yemez {sy_avg}/{sy_max}, paper {p_avg}/{p_max}")
