@@ -60,6 +60,18 @@ class ConfigError(UnispecError, ValueError):
     """An unknown preset, option or inconsistent hyper-parameters."""
 
 
+class UnispecWarning(UserWarning):
+    """Base class of the library's warnings (filter them all with one type)."""
+
+
+class MeshRepairWarning(UnispecWarning):
+    """``load_mesh`` repaired a defect (the mesh's ``report`` says what and how many)."""
+
+
+class CacheWarning(UnispecWarning):
+    """A cache file could not be read and was recomputed."""
+
+
 __all__ = [
     "UnispecError",
     "MeshError",
@@ -74,4 +86,7 @@ __all__ = [
     "TensorError",
     "SolverError",
     "ConfigError",
+    "UnispecWarning",
+    "MeshRepairWarning",
+    "CacheWarning",
 ]

@@ -4,6 +4,7 @@ numpy / scipy inside (float64 coordinates, int64 indices); torch tensors on requ
 (:meth:`MeshOperators.to_torch`).
 """
 
+from unispec_torch.mesh.cache import OperatorCache, mesh_hash
 from unispec_torch.mesh.geodesics import GeodesicSolver, edge_graph, geodesic_diameter
 from unispec_torch.mesh.io import (
     MeshRepairWarning,
@@ -26,6 +27,13 @@ from unispec_torch.mesh.sampling import (
     farthest_point_sampling,
     importance_sampling,
 )
+from unispec_torch.mesh.synthetic import (
+    POSE_LIMITS,
+    articulated_shape,
+    random_pose,
+    symmetry_map,
+    synthetic_pair,
+)
 
 __all__ = [
     "TriMesh",
@@ -47,24 +55,11 @@ __all__ = [
     "farthest_point_sampling",
     "importance_sampling",
     "extremity_vertex",
+    "OperatorCache",
+    "mesh_hash",
+    "POSE_LIMITS",
+    "articulated_shape",
+    "random_pose",
+    "symmetry_map",
+    "synthetic_pair",
 ]
-
-try:  # the operator cache is optional at import time
-    from unispec_torch.mesh.cache import OperatorCache, mesh_hash
-
-    __all__ += ["OperatorCache", "mesh_hash"]
-except ImportError:
-    pass
-
-try:  # written by another room; never let it break the import
-    from unispec_torch.mesh.synthetic import (
-        POSE_LIMITS,
-        articulated_shape,
-        random_pose,
-        symmetry_map,
-        synthetic_pair,
-    )
-
-    __all__ += ["POSE_LIMITS", "articulated_shape", "random_pose", "symmetry_map", "synthetic_pair"]
-except ImportError:
-    pass

@@ -38,7 +38,7 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
-from unispec_torch.errors import ConfigError
+from unispec_torch.errors import CacheWarning, ConfigError
 from unispec_torch.mesh.io import TriMesh
 from unispec_torch.mesh.operators import MeshOperators
 
@@ -46,10 +46,6 @@ __all__ = ["OperatorCache", "mesh_hash", "CacheWarning"]
 
 _FORMAT_VERSION = "1"
 _KIND = re.compile(r"^[A-Za-z0-9_.-]{1,64}$")
-
-
-class CacheWarning(UserWarning):
-    """A cache file could not be read and was recomputed."""
 
 
 def mesh_hash(mesh: TriMesh) -> str:

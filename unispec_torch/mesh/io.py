@@ -61,6 +61,7 @@ from unispec_torch.errors import (
     FaceIndexError,
     MeshError,
     MeshFileError,
+    MeshRepairWarning,
     NonFiniteError,
     NonManifoldError,
 )
@@ -78,10 +79,6 @@ __all__ = [
 #: A face is "zero-area" when twice its area is below this fraction of the squared bounding
 #: box diagonal (exactly collinear / coincident corners give ~1e-17 in floating point).
 ZERO_AREA_RELATIVE = 1e-14
-
-
-class MeshRepairWarning(UserWarning):
-    """``load_mesh`` repaired a defect (the mesh's ``report`` says what and how many)."""
 
 
 @dataclass
