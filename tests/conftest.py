@@ -8,8 +8,9 @@ from pathlib import Path
 import pytest
 import torch
 
-# Two cores: keep torch from oversubscribing next to BLAS.
-torch.set_num_threads(min(2, os.cpu_count() or 1))
+# One torch thread for the whole suite: on 2 cores, two torch threads next to BLAS threads and
+# the DDP / worker-process tests made the layers 10-20x slower (threads spinning for a core).
+torch.set_num_threads(1)
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 

@@ -29,15 +29,6 @@ from unispec_torch.transforms import (
 )
 
 
-@pytest.fixture(autouse=True)
-def one_torch_thread():
-    """One torch thread: two per process on a shared 2-core machine were 10-20x slower."""
-    previous = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(previous)
-
-
 def _operators(mesh, k=30, scale=1.0):
     data = mesh_to_data(mesh)
     data.pos = data.pos * scale

@@ -7,17 +7,6 @@ import pytest
 from unispec_torch.transforms import mesh_to_data
 
 
-@pytest.fixture(autouse=True)
-def one_torch_thread():
-    """One torch thread: two per process on a shared 2-core machine were 10-20x slower."""
-    import torch
-
-    previous = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(previous)
-
-
 @pytest.fixture(scope="module")
 def synthetic_mesh():
     from unispec_torch.mesh.synthetic import articulated_shape
