@@ -165,6 +165,19 @@ def normalize_eigenbasis(
     return evals * area, evecs * area.sqrt(), mass / area
 
 
+def _check_query_reference(query, reference) -> None:
+    """Shared validation of the nearest-neighbour searches: ``[N_q, C]`` vs ``[N_r, C]``."""
+    check_float(query, "query", ndim=2)
+    check_float(reference, "reference", ndim=2)
+    check_same_device(("query", query), ("reference", reference))
+    if query.shape[1] != reference.shape[1]:
+        raise TensorError(
+            f"query has {query.shape[1]} columns but reference has {reference.shape[1]}"
+        )
+    if reference.shape[0] == 0:
+        raise TensorError("reference is empty: no neighbour to find")
+
+
 def nearest_neighbor(
     query: Tensor,
     reference: Tensor,
@@ -193,15 +206,7 @@ def nearest_neighbor(
         >>> nearest_neighbor(torch.tensor([[0.9, 0.1], [0.1, 1.5]]), ref)
         tensor([1, 2])
     """
-    check_float(query, "query", ndim=2)
-    check_float(reference, "reference", ndim=2)
-    check_same_device(("query", query), ("reference", reference))
-    if query.shape[1] != reference.shape[1]:
-        raise TensorError(
-            f"query has {query.shape[1]} columns but reference has {reference.shape[1]}"
-        )
-    if reference.shape[0] == 0:
-        raise TensorError("reference is empty: no neighbour to find")
+    _check_query_reference(query, reference)
     n_r = reference.shape[0]
     if chunk_size is None:
         chunk_size = max(1, int(max_block) // n_r)
@@ -329,15 +334,7 @@ def cell_nearest_neighbor(
     Returns:
         long ``[N_q]``.
     """
-    check_float(query, "query", ndim=2)
-    check_float(reference, "reference", ndim=2)
-    check_same_device(("query", query), ("reference", reference))
-    if query.shape[1] != reference.shape[1]:
-        raise TensorError(
-            f"query has {query.shape[1]} columns but reference has {reference.shape[1]}"
-        )
-    if reference.shape[0] == 0:
-        raise TensorError("reference is empty: no neighbour to find")
+    _check_query_reference(query, reference)
     n_r = reference.shape[0]
     num_cells = max(1, n_r // 64) if num_cells is None else _check_size(num_cells, "num_cells")
     probes = _check_size(probes, "probes")

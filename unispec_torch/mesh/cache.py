@@ -44,6 +44,17 @@ from unispec_torch.mesh.operators import MeshOperators
 
 __all__ = ["OperatorCache", "mesh_hash", "CacheWarning"]
 
+# MeshOperators fields stored in a cache file (encode and decode must agree).
+_OPERATOR_FIELDS = (
+    "stiffness",
+    "mass",
+    "evals",
+    "evecs",
+    "num_components",
+    "component_labels",
+    "vertex_indices",
+    "method",
+)
 _FORMAT_VERSION = "1"
 _KIND = re.compile(r"^[A-Za-z0-9_.-]{1,64}$")
 
@@ -67,16 +78,7 @@ def _encode(value, prefix: str, out: dict) -> None:
         tag("none")
     elif isinstance(value, MeshOperators):
         tag("MeshOperators")
-        for name in (
-            "stiffness",
-            "mass",
-            "evals",
-            "evecs",
-            "num_components",
-            "component_labels",
-            "vertex_indices",
-            "method",
-        ):
+        for name in _OPERATOR_FIELDS:
             _encode(getattr(value, name), f"{prefix}.{name}", out)
     elif sp.issparse(value):
         tag("csr")
@@ -118,16 +120,7 @@ def _decode(data, prefix: str):
     if kind == "MeshOperators":
         fields = {
             name: _decode(data, f"{prefix}.{name}")
-            for name in (
-                "stiffness",
-                "mass",
-                "evals",
-                "evecs",
-                "num_components",
-                "component_labels",
-                "vertex_indices",
-                "method",
-            )
+            for name in _OPERATOR_FIELDS
         }
         return MeshOperators(**fields)
     if kind == "csr":
