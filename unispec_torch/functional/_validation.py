@@ -43,7 +43,10 @@ def check_float(
     if ndim is not None and x.dim() != ndim:
         raise TensorError(f"{name} must have {ndim} dims, got shape {_shape(x)}")
     if finite and x.numel() > 0:
-        bad = ~torch.isfinite(x)
+        finite_mask = torch.isfinite(x)
+        if bool(finite_mask.all()):  # the common case: skip the masked count
+            return x
+        bad = ~finite_mask
         if allow_inf:
             bad &= ~(x == torch.inf)
         if mask is not None:

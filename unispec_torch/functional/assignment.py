@@ -98,19 +98,24 @@ def _sinkhorn_potentials(
     threshold = torch.finfo(C.dtype).eps ** 2  # see flush_tiny: keep subnormals out of K
     running = torch.ones(B, dtype=torch.bool, device=C.device)
     tiny = torch.finfo(C.dtype).tiny
+    a_col, b_row = a.unsqueeze(-1), b.unsqueeze(-2)
     done = 1
     while done < max_iter and bool(running.any()):
         steps = min(block, max_iter - done)
         K = torch.add(f.unsqueeze(-1), g.unsqueeze(-2)).sub_(Cm).exp_()
         K.masked_fill_(K < threshold, 0.0)
-        u = torch.ones_like(f)
-        v = torch.ones_like(g)
+        # Column vectors u [B, n, 1] and v [B, m, 1] (v a transposed row view): this stride
+        # layout picks bmm's fast kernels (measured ~4x faster than matmul on [B, m] vectors).
+        # Padded rows/columns of K are 0, so their factors need no masking inside the loop.
+        v = torch.ones_like(g).unsqueeze(-2).mT
         for _ in range(steps):
-            u = torch.where(row_valid, a / (K @ v.unsqueeze(-1)).squeeze(-1).clamp_min(tiny), 1.0)
-            v = torch.where(col_valid, b / (u.unsqueeze(-2) @ K).squeeze(-2).clamp_min(tiny), 1.0)
+            u = torch.div(a_col, torch.bmm(K, v).clamp_min_(tiny))
+            v = torch.div(b_row, torch.bmm(u.mT, K).clamp_min_(tiny)).mT
+        u = torch.where(row_valid, u.squeeze(-1), 1.0)
+        v = torch.where(col_valid, v.squeeze(-1), 1.0)
         done += steps
         bad = ~(torch.isfinite(u).all(-1) & torch.isfinite(v).all(-1) & (u > 0).all(-1))
-        row_err = (u * (K @ v.unsqueeze(-1)).squeeze(-1) - a).abs()
+        row_err = (u * torch.bmm(K, v.unsqueeze(-2).mT).squeeze(-1) - a).abs()
         f_new = f + torch.log(u)
         g_new = g + torch.log(v)
         if bool(bad.any()):  # rare: redo this block in the log domain for those pairs

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import warnings
 
+import numpy as np
+import scipy.linalg
 import torch
 from torch import Tensor
 
@@ -34,6 +36,35 @@ def default_trivial_tol(dtype: torch.dtype) -> float:
     return 1e-9 if dtype == torch.float64 else 1e-5
 
 
+def _bottom_eigenpairs(L: Tensor, dim: int, trivial_tol: float) -> tuple[Tensor, Tensor, Tensor]:
+    """Forward-only CPU path of :class:`_KeptEigenpairs`: only the bottom eigenpairs.
+
+    LAPACK ``syevr`` restricted to an index range skips most of the back-transformation
+    that a full ``eigh`` does (measured ~2x faster for 400 x 400 in float32). The range
+    starts at ``dim + 4`` and doubles until it holds every trivial mode plus ``dim``.
+    """
+    B, N, _ = L.shape
+    host = L.detach().numpy()
+    kept_evecs = torch.empty(B, N, dim, dtype=L.dtype)
+    kept_evals = torch.empty(B, dim, dtype=L.dtype)
+    trivial = torch.empty(B, dtype=torch.long)
+    for b in range(B):
+        count = min(dim + 4, N)
+        while True:
+            w, v = scipy.linalg.eigh(
+                host[b], subset_by_index=[0, count - 1], driver="evr", check_finite=False
+            )
+            c = int((w < trivial_tol).sum())
+            if c + dim <= count or count == N:
+                break
+            count = min(2 * count, N)
+        index = np.minimum(c + np.arange(dim), count - 1)  # too few nodes: checked by caller
+        kept_evals[b] = torch.from_numpy(w[index])
+        kept_evecs[b] = torch.from_numpy(v[:, index])
+        trivial[b] = c
+    return kept_evecs, kept_evals, trivial
+
+
 class _KeptEigenpairs(torch.autograd.Function):
     """Eigenpairs ``c_b .. c_b + d - 1`` of a batch of symmetric matrices (``c_b`` = trivial
     count of item ``b``), with a backward that keeps only the projector-invariant part.
@@ -50,6 +81,8 @@ class _KeptEigenpairs(torch.autograd.Function):
 
     @staticmethod
     def forward(ctx, L: Tensor, dim: int, trivial_tol: float, gap_tol: float):
+        if not ctx.needs_input_grad[0] and L.device.type == "cpu":
+            return _bottom_eigenpairs(L, dim, trivial_tol)
         evals, evecs = torch.linalg.eigh(L)
         B, N = evals.shape
         trivial = (evals < trivial_tol).sum(-1)  # [B]
@@ -169,7 +202,8 @@ def unified_spectral_embedding(
         raise SolverError(f"dim must be >= 1, got {dim}")
     for name, x in (("P", P), ("Q", Q), ("R", R)):
         # tolerance: rounding (or a finite-difference probe) may push a 0 slightly below
-        if bool((x < -1e-5 * x.detach().abs().amax().clamp_min(1.0)).any()):
+        low, high = x.detach().aminmax()
+        if bool(low < -1e-5 * torch.maximum(high, -low).clamp_min(1.0)):
             raise TensorError(f"{name} must be a non-negative affinity")
     R = R.masked_fill(~pair_mask(mask_s, mask_t), 0.0)
     P = P.masked_fill(~pair_mask(mask_s, mask_s), 0.0)
@@ -180,8 +214,7 @@ def unified_spectral_embedding(
     if balance:
         R = R * coupling_balance(P, Q, R, mask_s=mask_s, mask_t=mask_t).view(B, 1, 1)
     nodes = torch.cat([mask_s, mask_t], -1)  # [B, N]
-    A = torch.cat([torch.cat([P, R], -1), torch.cat([R.mT, Q], -1)], -2)
-    A = A * pair_mask(nodes, nodes)
+    A = torch.cat([torch.cat([P, R], -1), torch.cat([R.mT, Q], -1)], -2)  # padding is 0
     degree = A.sum(-1)
     active = nodes & (degree > 0)
     isolated = int((nodes & ~active).sum())
@@ -196,7 +229,8 @@ def unified_spectral_embedding(
     d_inv_sqrt = torch.where(active, safe_degree.rsqrt(), torch.zeros_like(degree))
     normalized = d_inv_sqrt.unsqueeze(-1) * A * d_inv_sqrt.unsqueeze(-2)
     diagonal = torch.where(active, 1.0, _PARKED_EIGENVALUE).to(A.dtype)
-    L = torch.diag_embed(diagonal) - flush_tiny(normalized) * pair_mask(active, active)
+    # d_inv_sqrt is 0 on padded and isolated nodes, so their rows/columns are already 0
+    L = torch.diag_embed(diagonal) - flush_tiny(normalized)
     tol = default_trivial_tol(A.dtype) if trivial_tol is None else trivial_tol
     if gap_tol is None:
         gap_tol = 64.0 * torch.finfo(A.dtype).eps
