@@ -6,11 +6,14 @@ import numpy as np
 import pytest
 
 from unispec_torch.anchors import (
+    _choose_family,
+    disk_mean_curvature,
     distance_gradients,
     find_anchors,
     geodesic_field_assignment,
     map_distortion,
     orientation_agreement,
+    orientation_disagreement,
     triple_orientation,
 )
 from unispec_torch.errors import ConfigError, TensorError
@@ -113,6 +116,64 @@ def test_geodesic_field_assignment_recovers_a_permutation():
     anchors = np.array([0, 5, 9, 17])
     out = geodesic_field_assignment(D, Dt, anchors, inv[anchors])
     np.testing.assert_array_equal(out, inv)
+
+
+def test_orientation_term_tells_a_sample_from_its_mirror_twin(synthetic_frames):
+    """Anchors on the symmetry plane: the field alone is symmetric, the orientation is not."""
+    source, samples, dist, frames, pairwise, sym = synthetic_frames
+    mirror = np.argmin(dist[:, sym[samples]], 0)
+    on_plane = np.nonzero(mirror == np.arange(len(samples)))[0]
+    assert len(on_plane) >= 3
+    anchors = on_plane[:4]
+    disagree = orientation_disagreement(frames, frames, anchors, anchors)
+    off_plane = np.nonzero(pairwise[np.arange(len(samples)), mirror] > 0.1)[0]
+    assert np.median(disagree[off_plane, off_plane]) < 0.1  # a sample against itself
+    assert np.median(disagree[off_plane, mirror[off_plane]]) > 0.9  # against its twin
+    out = geodesic_field_assignment(
+        pairwise, pairwise, anchors, anchors, frames, frames, orientation_weight=0.15
+    )
+    assert orientation_agreement(frames, frames, out, pairwise) > 0.9
+    assert np.mean(out[off_plane] == mirror[off_plane]) < 0.1
+
+
+def test_disk_mean_curvature_of_a_sphere():
+    import trimesh
+
+    from unispec_torch.mesh import TriMesh, compute_operators
+
+    sphere = trimesh.creation.icosphere(subdivisions=4, radius=2.0)
+    mesh = TriMesh(sphere.vertices, sphere.faces)
+    op = compute_operators(mesh, k=4)
+    samples = np.arange(0, mesh.num_vertices, 97)
+    dist = (
+        np.arccos(np.clip(sphere.vertices[samples] @ sphere.vertices.T / 4.0, -1, 1)) * 2.0
+    )  # exact geodesics on the sphere
+    d_max = dist.max()
+    c = disk_mean_curvature(mesh.vertices, mesh.faces, op.stiffness, op.mass, dist, 0.1)
+    np.testing.assert_allclose(c, d_max / 2.0, rtol=0.05)  # H = 1 / R, times d_max
+    flipped = disk_mean_curvature(
+        mesh.vertices, mesh.faces[:, ::-1], op.stiffness, op.mass, dist, 0.1
+    )
+    np.testing.assert_allclose(flipped, -c)  # the sign follows the winding
+    with pytest.raises(TensorError):
+        disk_mean_curvature(mesh.vertices, mesh.faces, op.stiffness, op.mass, dist[:, :5], 0.1)
+
+
+def test_choose_family_prefers_the_family_that_keeps_curvature():
+    """Two families of agreeing maps; the one with lower distortion swaps the curvature."""
+    n = 20
+    dist_t = np.abs(np.arange(n)[:, None] - np.arange(n)[None]) / n
+    identity, reverse = np.arange(n), np.arange(n)[::-1].copy()
+    curvature = np.linspace(-1.0, 1.0, n) ** 3
+    shifted = np.roll(identity, 1)
+    # sorted by key: the reversed family has the lower distortion
+    grown = [((False, 0.01), None, None, m, 0, 0) for m in (reverse, reverse, identity)]
+    grown += [((False, 0.02), None, None, m, 0, 0) for m in (shifted, identity)]
+    mask, message = _choose_family(grown, dist_t, curvature, curvature, min_family=2)
+    np.testing.assert_array_equal(mask, [False, False, True, True, True])
+    assert "2 anchor families" in message
+    mask, message = _choose_family(grown[2:], dist_t, curvature, curvature, min_family=2)
+    assert mask.all() and message == ""  # one family: nothing to choose
 
 
 @pytest.mark.slow

@@ -59,6 +59,11 @@ def test_presets_and_config_validation():
         ShapeMatcher(assignment="greedy")
     with pytest.raises(ConfigError, match="spatial_weight"):
         ShapeMatcher(spatial_weight=-1.0)
+    with pytest.raises(ConfigError, match="assignment_orientation_weight"):
+        ShapeMatcher(assignment_orientation_weight=float("nan"))
+    with pytest.raises(ConfigError, match="anchor_curvature_radius"):
+        ShapeMatcher(anchor_curvature_radius=0.0)
+    assert ShapeMatcher(anchor_curvature_radius=None).config.anchor_curvature_radius is None
 
 
 def test_result_shapes(result):

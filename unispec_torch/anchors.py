@@ -52,8 +52,10 @@ __all__ = [
     "OrientationFrames",
     "AnchorResult",
     "distance_gradients",
+    "disk_mean_curvature",
     "triple_orientation",
     "orientation_agreement",
+    "orientation_disagreement",
     "geodesic_field_assignment",
     "map_distortion",
     "find_anchors",
@@ -168,6 +170,73 @@ def distance_gradients(
     return OrientationFrames(gradients=grad, normals=normals)
 
 
+def disk_mean_curvature(
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    stiffness,
+    mass: np.ndarray,
+    sample_distances: np.ndarray,
+    radius: float,
+    *,
+    vertex_indices: np.ndarray | None = None,
+) -> np.ndarray:
+    """Signed mean curvature averaged over a geodesic disk around each sample (scale-free).
+
+    ``H(v) = n_v . (L x)_v / (2 M_v)`` from the (positive semi-definite) cotangent stiffness
+    ``L`` and lumped mass ``M``, ``n_v`` the area-weighted vertex normal (``H = 1/R`` on a
+    sphere wound outwards); the descriptor of sample ``i`` is the
+    mass-weighted mean of ``H`` over ``{v : d(i, v) < radius * d_max}``, times ``d_max``
+    (``d_max`` = largest sample distance). It is rigid- and scale-invariant and nearly
+    unchanged by a pose change away from the joints, and unlike intrinsic quantities it reads
+    fine front/back detail (face, chest, toes) that a turned-round near-isometry swaps.
+
+    Args:
+        vertices: float64 ``[N, 3]``; faces: int64 ``[F, 3]`` consistently wound.
+        stiffness: sparse ``[K, K]``; mass: ``[K]`` (``K = N`` unless ``vertex_indices``
+            names the ``K`` vertices they cover, as :class:`~unispec_torch.mesh.MeshOperators`).
+        sample_distances: float64 ``[n, N]``.
+        radius: disk radius in units of ``d_max``.
+
+    Returns:
+        float64 ``[n]``.
+
+    Example:
+        >>> import numpy as np, scipy.sparse as sp
+        >>> V = np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0]]); F = np.array([[0, 1, 2]])
+        >>> D = np.linalg.norm(V[:, None] - V[None], axis=-1)
+        >>> disk_mean_curvature(V, F, sp.csr_matrix((3, 3)), np.ones(3), D, 0.5).tolist()
+        [0.0, 0.0, 0.0]
+    """
+    vertices = np.asarray(vertices, dtype=np.float64)
+    faces = np.asarray(faces, dtype=np.int64)
+    sample_distances = np.asarray(sample_distances, dtype=np.float64)
+    N = len(vertices)
+    if sample_distances.ndim != 2 or sample_distances.shape[1] != N:
+        raise TensorError(f"sample_distances must be [n, {N}], got {sample_distances.shape}")
+    idx = np.arange(N) if vertex_indices is None else np.asarray(vertex_indices, dtype=np.int64)
+    if len(mass) != len(idx) or stiffness.shape != (len(idx), len(idx)):
+        raise TensorError(
+            f"stiffness [{len(idx)}, {len(idx)}] and mass [{len(idx)}] expected, got "
+            f"{stiffness.shape} and {len(mass)}"
+        )
+    cross = np.cross(
+        vertices[faces[:, 1]] - vertices[faces[:, 0]], vertices[faces[:, 2]] - vertices[faces[:, 0]]
+    )
+    normals = np.zeros((N, 3))
+    for k in range(3):
+        np.add.at(normals, faces[:, k], cross)
+    normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-300)
+    curvature = np.zeros(N)
+    weight = np.zeros(N)
+    laplace = stiffness @ vertices[idx]
+    curvature[idx] = np.einsum("ij,ij->i", laplace, normals[idx]) / (2.0 * np.asarray(mass))
+    weight[idx] = mass
+    finite = sample_distances[np.isfinite(sample_distances)]
+    d_max = float(finite.max()) if finite.size else 1.0
+    disk = (sample_distances < radius * d_max) * weight[None, :]
+    return (disk @ curvature) / np.maximum(disk.sum(1), 1e-300) * d_max
+
+
 def triple_orientation(frames: OrientationFrames, a, b, c) -> np.ndarray:
     """Signed sine ``n_c . (g_a(c) x g_b(c))`` for index arrays ``a, b, c`` (same length).
 
@@ -226,19 +295,53 @@ def orientation_agreement(
     return float(np.mean(np.sign(s1[good]) == np.sign(s2[good])))
 
 
+def orientation_disagreement(frames_s, frames_t, source, target) -> np.ndarray:
+    """``[n, m]`` weighted fraction of anchor pairs whose orientation at ``i`` and ``j`` differs.
+
+    For anchor pairs ``(a, b)``: ``s_S(a, b, i)`` and ``s_T(A, B, j)`` from
+    :func:`triple_orientation`; ``disagree = sum_p |s_S| |s_T| [sign differs] /
+    sum_p |s_S| |s_T| = (|s_S|.|s_T| - s_S.s_T) / (2 |s_S|.|s_T|)``. It separates a sample
+    from its mirror twin, which has the same geodesic field to midline anchors.
+    """
+    pa, pb = np.triu_indices(len(source), 1)
+
+    def signed(frames, anchors):
+        g = frames.gradients[:, anchors]  # [n, k, 3]
+        return np.einsum("id,ipd->ip", frames.normals, np.cross(g[:, pa], g[:, pb]))
+
+    ss, st = signed(frames_s, source), signed(frames_t, target)
+    total = np.abs(ss) @ np.abs(st).T
+    return (total - ss @ st.T) / (2.0 * np.maximum(total, 1e-12))
+
+
 def geodesic_field_assignment(
-    dist_s: np.ndarray, dist_t: np.ndarray, source: np.ndarray, target: np.ndarray
+    dist_s: np.ndarray,
+    dist_t: np.ndarray,
+    source: np.ndarray,
+    target: np.ndarray,
+    frames_s: OrientationFrames | None = None,
+    frames_t: OrientationFrames | None = None,
+    orientation_weight: float = 0.0,
 ) -> np.ndarray:
     """Linear assignment of samples on their geodesic field to the anchors.
 
-    ``C_ij = || d_S(i, kappa^S) - d_T(j, kappa^T) ||_2``; returns int64 ``[n]`` target sample
-    per source sample (-1 where ``n > m`` leaves a sample out).
+    ``C_ij = || d_S(i, kappa^S) - d_T(j, kappa^T) ||_2 + w * disagree_ij`` where
+    ``disagree_ij`` (used when frames are given and ``w = orientation_weight > 0``) is the
+    weighted fraction of anchor pairs ``(a, b)`` whose triple ``(a, b, i)`` has the opposite
+    orientation of ``(A, B, j)``: the field alone cannot tell a sample from its mirror twin
+    when the anchors lie near the symmetry plane. Returns int64 ``[n]`` target sample per
+    source sample (-1 where ``n > m`` leaves a sample out).
     """
+    source, target = np.asarray(source), np.asarray(target)
     fs = dist_s[:, source]
     ft = dist_t[:, target]
     cost = np.sqrt(
         np.maximum((fs**2).sum(1)[:, None] + (ft**2).sum(1)[None, :] - 2.0 * fs @ ft.T, 0.0)
     )
+    if orientation_weight > 0 and frames_s is not None and len(source) >= 2:
+        cost = cost + orientation_weight * orientation_disagreement(
+            frames_s, frames_t, source, target
+        )
     rows, cols = linear_sum_assignment(cost)
     out = np.full(len(dist_s), -1, dtype=np.int64)
     out[rows] = cols
@@ -332,11 +435,14 @@ def _grow(
     separation,
     iterations=3,
     twins=0,
+    orientation_weight=0.0,
 ):
     source, target = list(source), list(target)
     proposed = rejected = 0
     for _ in range(iterations):
-        sample_map = geodesic_field_assignment(dist_s, dist_t, np.array(source), np.array(target))
+        sample_map = geodesic_field_assignment(
+            dist_s, dist_t, source, target, frames_s, frames_t, orientation_weight
+        )
         consistency = _local_consistency(dist_s, dist_t, sample_map)
         threshold = np.quantile(consistency[np.isfinite(consistency)], 0.5)
         tried = np.zeros(len(dist_s), dtype=bool)
@@ -379,6 +485,50 @@ def _grow(
     return source, target, proposed, rejected
 
 
+def _choose_family(grown, dist_t, curvature_s, curvature_t, min_family, same=0.1):
+    """Group grown sets whose maps agree; keep the group whose maps best match curvature.
+
+    Two sets are one family when the median target distance between their images is below
+    ``same * d_max``. A turned-round near-isometry (left/right and front/back swapped) keeps
+    orientation and can have *lower* distortion than the truth (michael), so the families
+    are told apart by the disk mean curvature: the group median over its sets of
+    ``mean_i |c_S(i) - c_T(T i)| / std(c)``, among groups of at least ``min_family`` sets
+    (all groups when none is that large), mirrored groups last. Returns a boolean mask over
+    ``grown`` (sorted by key) and a message when more than one family competed.
+    """
+    leaders, label = [], []
+    for g in grown:
+        for k, lead in enumerate(leaders):
+            if np.median(dist_t[g[3], grown[lead][3]]) < same:
+                label.append(k)
+                break
+        else:
+            leaders.append(len(label))
+            label.append(len(leaders) - 1)
+    label = np.array(label)
+    if len(leaders) == 1:
+        return label == 0, ""
+    scale = np.concatenate([curvature_s, curvature_t]).std()
+    scale = scale if scale > 0 else 1.0
+    mismatch = np.array(
+        [
+            np.abs(curvature_s[g[3] >= 0] - curvature_t[g[3][g[3] >= 0]]).mean() / scale
+            for g in grown
+        ]
+    )
+    sizes = np.bincount(label)
+    eligible = sizes >= min(min_family, sizes.max())
+    ranking = []
+    for k in np.nonzero(eligible)[0]:
+        members = label == k
+        mirrored = np.mean([grown[i][0][0] for i in np.nonzero(members)[0]]) > 0.5
+        ranking.append(((bool(mirrored), float(np.median(mismatch[members]))), k))
+    ranking.sort()
+    chosen = ranking[0][1]
+    summary = ", ".join(f"{sizes[k]} sets {key[1]:.3f}" for key, k in ranking)
+    return label == chosen, f"{len(leaders)} anchor families (curvature mismatch: {summary})"
+
+
 def find_anchors(
     dist_s: np.ndarray,
     dist_t: np.ndarray,
@@ -396,6 +546,10 @@ def find_anchors(
     separation: float = 0.1,
     grow_tolerance: float = 0.05,
     use_orientation: bool = True,
+    orientation_weight: float = 0.0,
+    curvature_s: np.ndarray | None = None,
+    curvature_t: np.ndarray | None = None,
+    min_family: int = 3,
 ) -> AnchorResult:
     """Orientation-consistent anchor correspondences between two sample sets.
 
@@ -416,6 +570,13 @@ def find_anchors(
         grow_tolerance: maximum distance disagreement of a new anchor with every anchor.
         use_orientation: ``False`` drops every orientation test (the intrinsic-only
             baseline, for ablations).
+        orientation_weight: weight of the orientation term in the anchors' induced maps
+            (:func:`geodesic_field_assignment`, units of ``d_max``; 0 = geodesic field only).
+        curvature_s, curvature_t: optional ``[n]`` / ``[m]`` fine-scale descriptors
+            (:func:`disk_mean_curvature`); given, the grown sets are grouped into families of
+            agreeing maps and the family whose maps best preserve the descriptor wins (then
+            the lowest distortion within it).
+        min_family: smallest group of grown sets that may compete as a family.
 
     Returns:
         :class:`AnchorResult`.
@@ -480,8 +641,8 @@ def find_anchors(
             messages,
         )
     scores = _score_triples(dist_s, dist_t, ci, cj, x, y, z, num_score)
-    best = None
     grow_frames = (frames_s, frames_t) if use_orientation else (None, None)
+    grown = []
     for o in np.argsort(scores)[:num_grow]:
         seed_s = ci[[x[o], y[o], z[o]]]
         seed_t = cj[[x[o], y[o], z[o]]]
@@ -494,17 +655,24 @@ def find_anchors(
             max_anchors=max_anchors,
             grow_tolerance=grow_tolerance,
             separation=separation,
+            orientation_weight=orientation_weight,
         )
-        sample_map = geodesic_field_assignment(dist_s, dist_t, src, dst)
+        sample_map = geodesic_field_assignment(
+            dist_s, dist_t, src, dst, *grow_frames, orientation_weight
+        )
         distortion = map_distortion(dist_s, dist_t, sample_map)
         # a grown set that reverses most triples is a mirror map: rank it after every other
         mirrored = use_orientation and (
             orientation_agreement(frames_s, frames_t, sample_map, dist_s, num_triples=1000) < 0.5
         )
-        key = (bool(mirrored), distortion)
-        if best is None or key < best[0]:
-            best = (key, src, dst, sample_map, proposed, rejected)
-    (_, distortion), src, dst, sample_map, proposed, rejected = best
+        grown.append(((bool(mirrored), distortion), src, dst, sample_map, proposed, rejected))
+    grown.sort(key=lambda g: g[0])
+    if curvature_s is not None and curvature_t is not None:
+        family, message = _choose_family(grown, dist_t, curvature_s, curvature_t, min_family)
+        if message:
+            messages.append(message)
+        grown = [g for g, f in zip(grown, family) if f]
+    (_, distortion), src, dst, sample_map, proposed, rejected = grown[0]
     return AnchorResult(
         source=src.astype(np.int64),
         target=dst.astype(np.int64),

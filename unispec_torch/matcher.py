@@ -46,9 +46,11 @@ from scipy.optimize import linear_sum_assignment
 from unispec_torch.anchors import (
     AnchorResult,
     OrientationFrames,
+    disk_mean_curvature,
     distance_gradients,
     find_anchors,
     orientation_agreement,
+    orientation_disagreement,
 )
 from unispec_torch.errors import ConfigError, TensorError, UnispecError
 
@@ -80,8 +82,13 @@ class MatcherConfig:
     SLH affinity only: ablations).
 
     Anchors: ``anchor_features``, ``anchor_candidates``, ``anchor_tolerance``,
-    ``max_anchors``, ``anchor_grow`` (triples grown to full sets), ``use_orientation``
-    (see :func:`~unispec_torch.anchors.find_anchors`).
+    ``max_anchors``, ``anchor_grow`` (triples grown to full sets), ``use_orientation``,
+    ``anchor_orientation_weight`` (orientation term of the anchors' induced maps, units of
+    ``d_max``), ``anchor_curvature_radius`` (disk of the curvature descriptor that picks
+    between anchor families, units of ``d_max``; None = lowest distortion wins; see
+    :func:`~unispec_torch.anchors.find_anchors`), ``assignment_orientation_weight``
+    (orientation disagreement with the anchors added to the final assignment cost, which is
+    divided by its mean first; 0 = off).
 
     Refinement / outliers: ``refine`` (vertex-level), ``refine_passes``, ``refine_radius`` (in
     sample spacings), ``refine_scale`` (locality of the reference weights, units of
@@ -113,6 +120,9 @@ class MatcherConfig:
     max_anchors: int = 16
     anchor_grow: int = 24
     use_orientation: bool = True
+    anchor_orientation_weight: float = 0.15
+    assignment_orientation_weight: float = 0.75
+    anchor_curvature_radius: float | None = 0.03
     refine: bool = True
     refine_passes: int = 2
     refine_radius: float = 2.0
@@ -153,6 +163,13 @@ class MatcherConfig:
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
                 raise ConfigError(f"{name} must be a positive number, got {value!r}")
+        for name in ("anchor_orientation_weight", "assignment_orientation_weight"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value >= 0):
+                raise ConfigError(f"{name} must be a number >= 0, got {value!r}")
+        radius = self.anchor_curvature_radius
+        if radius is not None and not (np.isfinite(radius) and radius > 0):
+            raise ConfigError(f"anchor_curvature_radius must be None or > 0, got {radius!r}")
         if self.sigma is not None and not (np.isfinite(self.sigma) and self.sigma > 0):
             raise ConfigError(f"sigma must be None or a positive number, got {self.sigma!r}")
 
@@ -166,6 +183,7 @@ PRESETS: dict[str, dict] = {
         balance=False,
         refine=False,
         outliers=False,
+        assignment_orientation_weight=0.0,
     ),
     # chosen by measurement (DEFAULT_EVIDENCE, notes/issue-4.md)
     "default": dict(),
@@ -595,6 +613,33 @@ class ShapeMatcher:
             max_anchors=cfg.max_anchors,
             num_grow=cfg.anchor_grow,
             use_orientation=cfg.use_orientation,
+            orientation_weight=cfg.anchor_orientation_weight,
+            curvature_s=self._curvature(ps),
+            curvature_t=self._curvature(pt),
+        )
+
+    def _curvature(self, p: PreparedShape):
+        radius = self.config.anchor_curvature_radius
+        if radius is None:
+            return None
+        op = p.operators
+        return disk_mean_curvature(
+            p.mesh.vertices,
+            p.mesh.faces,
+            op.stiffness,
+            op.mass,
+            p.sample_distances,
+            radius,
+            vertex_indices=op.vertex_indices,
+        )
+
+    def _penalty(self, ps, pt, anchors):
+        """``[n, m]`` orientation term added to the final assignment (None when off)."""
+        weight = self.config.assignment_orientation_weight
+        if weight <= 0 or not self.config.use_orientation or anchors.num_anchors < 2:
+            return None
+        return weight * orientation_disagreement(
+            ps.frames, pt.frames, anchors.source, anchors.target
         )
 
     def _features(self, ps, pt, anchors):
@@ -619,7 +664,7 @@ class ShapeMatcher:
         )
         return fs[0], ft[0], ds[0], dt[0]
 
-    def _correspond(self, batch):
+    def _correspond(self, batch, penalties=None):
         """Run the layers on one padded batch; returns per-pair (soft [n, m], hard [n])."""
         from unispec_torch.functional.affinity import (
             gaussian_affinity,
@@ -633,7 +678,8 @@ class ShapeMatcher:
         B = len(batch)
         n_max = max(f[0].shape[0] for f in batch)
         m_max = max(f[1].shape[0] for f in batch)
-        C = batch[0][0].shape[1]
+        # pairs may keep different anchor counts: zero channels change no feature distance
+        C = max(f[0].shape[1] for f in batch)
         dtype = batch[0][0].dtype
         fs = torch.zeros(B, n_max, C, dtype=dtype)
         ft = torch.zeros(B, m_max, C, dtype=dtype)
@@ -643,7 +689,8 @@ class ShapeMatcher:
         mt = torch.zeros(B, m_max, dtype=torch.bool)
         for b, (a, c, d, e) in enumerate(batch):
             n, m = a.shape[0], c.shape[0]
-            fs[b, :n], ft[b, :m], ds[b, :n, :n], dt[b, :m, :m] = a, c, d, e
+            k = a.shape[1]
+            fs[b, :n, :k], ft[b, :m, :k], ds[b, :n, :n], dt[b, :m, :m] = a, c, d, e
             ms[b, :n], mt[b, :m] = True, True
         fs, ft, ds, dt, ms, mt = (x.to(device) for x in (fs, ft, ds, dt, ms, mt))
         if cfg.assignment == "embedding":
@@ -681,7 +728,11 @@ class ShapeMatcher:
         soft = soft.detach().cpu().float().numpy()
         for b, (a, c, _, _) in enumerate(batch):
             n, m = a.shape[0], c.shape[0]
-            rows, cols = linear_sum_assignment(cost[b, :n, :m])
+            pair_cost = cost[b, :n, :m]
+            if penalties is not None and penalties[b] is not None:
+                # orientation w.r.t. the anchors, on the cost's own scale
+                pair_cost = pair_cost / max(np.abs(pair_cost).mean(), 1e-12) + penalties[b]
+            rows, cols = linear_sum_assignment(pair_cost)
             hard = np.full(n, -1, dtype=np.int64)
             hard[rows] = cols
             out.append((soft[b, :n, :m], hard))
@@ -776,7 +827,9 @@ class ShapeMatcher:
         with _Threads(self.config.num_threads):
             ps, pt, anchors, timings, t_start = self._prepare_pair(source, target)
             t0, c0 = time.perf_counter(), time.process_time()
-            ((soft, hard),) = self._correspond([self._features(ps, pt, anchors)])
+            ((soft, hard),) = self._correspond(
+                [self._features(ps, pt, anchors)], [self._penalty(ps, pt, anchors)]
+            )
             timings["correspondence"] = time.perf_counter() - t0
             timings["correspondence_cpu"] = time.process_time() - c0
             return self._finish(ps, pt, anchors, soft, hard, timings, t_start)
@@ -794,7 +847,10 @@ class ShapeMatcher:
         with _Threads(self.config.num_threads):
             prepared = [self._prepare_pair(s, t) for s, t in pairs]
             t0 = time.perf_counter()
-            outputs = self._correspond([self._features(ps, pt, a) for ps, pt, a, _, _ in prepared])
+            outputs = self._correspond(
+                [self._features(ps, pt, a) for ps, pt, a, _, _ in prepared],
+                [self._penalty(ps, pt, a) for ps, pt, a, _, _ in prepared],
+            )
             per_pair = (time.perf_counter() - t0) / len(pairs)
             results = []
             for (ps, pt, anchors, timings, t_start), (soft, hard) in zip(prepared, outputs):
