@@ -166,7 +166,10 @@ def flush_tiny(x: Tensor, scale: Tensor | float = 1.0) -> Tensor:
     own backward error. Exact zeros are left alone so that their gradient still flows.
     """
     eps = torch.finfo(x.dtype).eps
-    return x.masked_fill((x.abs() < (eps * eps) * scale) & (x != 0), 0.0)
+    tiny = x.abs() < (eps * eps) * scale
+    if not x.requires_grad:  # same values; the zeros' test only matters for the gradient
+        return x.masked_fill(tiny, 0.0)
+    return x.masked_fill(tiny & (x != 0), 0.0)
 
 
 def pair_mask(mask_x: Tensor, mask_y: Tensor) -> Tensor:

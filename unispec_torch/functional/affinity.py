@@ -204,15 +204,17 @@ def spatial_affinity(
     mask = check_mask(mask, "mask", B, n, distances.device)
     valid = pair_mask(mask, mask)
     check_float(distances, "distances", mask=valid, allow_inf=True)
-    if bool((distances.masked_fill(~valid, 0.0) < -_negative_slack(distances, valid)).any()):
-        raise TensorError("distances must be >= 0")
+    d = distances.masked_fill(~valid, 0.0)  # valid entries are finite or +inf
+    finite_d = d.masked_fill(torch.isinf(d), 0.0)
+    if finite_d.numel():
+        low, high = finite_d.detach().aminmax()
+        if bool(low < -1e-5 * max(float(torch.maximum(high, -low)), 1.0)):  # _negative_slack
+            raise TensorError("distances must be >= 0")
     w = as_batch_scalar(w, "w", B, distances)
-    finite = valid & torch.isfinite(distances)
-    d_max = distances.masked_fill(~finite, 0.0).amax((1, 2))
+    d_max = finite_d.amax((1, 2))
     if bool((d_max <= 0).any()):
         raise TensorError("distances: a shape has d_max = 0 (all valid samples coincide)")
     sigma = (w * d_max).view(B, 1, 1)
-    d = distances.masked_fill(~valid, 0.0)
     eye = torch.eye(n, dtype=torch.bool, device=distances.device)
     keep = valid & ~eye
     return flush_tiny(torch.exp(-(d * d) / (2.0 * sigma * sigma))).masked_fill(~keep, 0.0)

@@ -78,7 +78,7 @@ def _sinkhorn_potentials(
     col_valid: Tensor,
     max_iter: int,
     tol: float,
-    block: int = 10,
+    block: int = 20,
 ) -> tuple[Tensor, Tensor, int]:
     """Potentials ``f, g`` with ``P = exp(f_i + g_j - C_ij)`` having marginals ``a, b``.
 

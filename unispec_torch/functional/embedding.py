@@ -195,9 +195,11 @@ def unified_spectral_embedding(
     check_shape(Q, "Q", (B, m, m))
     mask_s = check_mask(mask_s, "mask_s", B, n, R.device)
     mask_t = check_mask(mask_t, "mask_t", B, m, R.device)
-    check_float(P, "P", mask=pair_mask(mask_s, mask_s))
-    check_float(Q, "Q", mask=pair_mask(mask_t, mask_t))
-    check_float(R, "R", mask=pair_mask(mask_s, mask_t))
+    valid_ss, valid_tt = pair_mask(mask_s, mask_s), pair_mask(mask_t, mask_t)
+    valid_st = pair_mask(mask_s, mask_t)
+    check_float(P, "P", mask=valid_ss)
+    check_float(Q, "Q", mask=valid_tt)
+    check_float(R, "R", mask=valid_st)
     if dim < 1:
         raise SolverError(f"dim must be >= 1, got {dim}")
     for name, x in (("P", P), ("Q", Q), ("R", R)):
@@ -205,9 +207,9 @@ def unified_spectral_embedding(
         low, high = x.detach().aminmax()
         if bool(low < -1e-5 * torch.maximum(high, -low).clamp_min(1.0)):
             raise TensorError(f"{name} must be a non-negative affinity")
-    R = R.masked_fill(~pair_mask(mask_s, mask_t), 0.0)
-    P = P.masked_fill(~pair_mask(mask_s, mask_s), 0.0)
-    Q = Q.masked_fill(~pair_mask(mask_t, mask_t), 0.0)
+    R = R.masked_fill(~valid_st, 0.0)
+    P = P.masked_fill(~valid_ss, 0.0)
+    Q = Q.masked_fill(~valid_tt, 0.0)
     # eigh reads one triangle only; symmetrising makes the gradient the symmetric one
     P = 0.5 * (P + P.mT)
     Q = 0.5 * (Q + Q.mT)
