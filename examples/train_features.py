@@ -67,19 +67,22 @@ from unispec_torch.transforms import (  # noqa: E402
     mesh_to_data,
 )
 
-SHARED = os.environ.get("UNISPEC_SHARED_DATA", os.path.join(os.path.dirname(__file__), "..",
-                                                            "..", "shared", "data"))
+SHARED = os.environ.get(
+    "UNISPEC_SHARED_DATA", os.path.join(os.path.dirname(__file__), "..", "..", "shared", "data")
+)
 
 
 # ----------------------------------------------------------------------------- data
 def preprocess(num_samples: int, k: int, cache: str) -> Compose:
-    return Compose([
-        ComputeOperators(k=k, cache=cache),
-        HeatKernelSignature(16),
-        # independent samples on the two sides of a pair (seed from the mesh content)
-        SamplePoints(num_samples, start="random", seed=None, cache=cache),
-        SampleGeodesics("both", cache=cache),
-    ])
+    return Compose(
+        [
+            ComputeOperators(k=k, cache=cache),
+            HeatKernelSignature(16),
+            # independent samples on the two sides of a pair (seed from the mesh content)
+            SamplePoints(num_samples, start="random", seed=None, cache=cache),
+            SampleGeodesics("both", cache=cache),
+        ]
+    )
 
 
 def remeshed_family(name: str, poses: list[str], seeds: list[int], num_vertices: int):
@@ -97,8 +100,10 @@ def remeshed_family(name: str, poses: list[str], seeds: list[int], num_vertices:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             mesh = load_mesh(os.path.join(SHARED, "tosca", f"{pose}.off"))
-        mirror_in = load_symmetry_map(os.path.join(SHARED, "tosca", f"{name}.sym"),
-                                      int(mesh.report.input_vertices or mesh.num_vertices))
+        mirror_in = load_symmetry_map(
+            os.path.join(SHARED, "tosca", f"{name}.sym"),
+            int(mesh.report.input_vertices or mesh.num_vertices),
+        )
         for seed in seeds:
             coarse, seed_vertices, cell = remesh(mesh, num_vertices, seed=seed)
             input_of = mesh.vertex_map[seed_vertices]
@@ -121,8 +126,10 @@ def family_pairs(family, pre, *, cross_only: bool) -> list[PairData]:
             # source vertex -> its input vertex -> (shared TOSCA order) -> target cell
             gt_t = cell_t[position_t[input_s]]
             pair = PairData.from_meshes(
-                processed[label_s], processed[label_t],
-                gt_index_s=torch.arange(len(input_s)), gt_index_t=torch.from_numpy(gt_t),
+                processed[label_s],
+                processed[label_t],
+                gt_index_s=torch.arange(len(input_s)),
+                gt_index_t=torch.from_numpy(gt_t),
                 name=f"{label_s}->{label_t}",
             )
             pair.sym_s = torch.from_numpy(sym_s)
@@ -141,9 +148,13 @@ def full_resolution_pair(source: str, target: str, name: str, pre) -> PairData:
         t = load_mesh(os.path.join(SHARED, "tosca", f"{target}.off"))
     sym_file = os.path.join(SHARED, "tosca", f"{name}.sym")
     gt, sym = ground_truth_on_meshes(s, t, "identity", sym_file)
-    pair = PairData.from_meshes(pre(mesh_to_data(s)), pre(mesh_to_data(t)),
-                                gt_index_s=torch.arange(s.num_vertices),
-                                gt_index_t=torch.from_numpy(gt), name=f"{source}->{target}")
+    pair = PairData.from_meshes(
+        pre(mesh_to_data(s)),
+        pre(mesh_to_data(t)),
+        gt_index_s=torch.arange(s.num_vertices),
+        gt_index_t=torch.from_numpy(gt),
+        name=f"{source}->{target}",
+    )
     pair.sym_t = torch.from_numpy(sym)
     return pair
 
@@ -169,23 +180,24 @@ def evaluate(model: LearnedFeatureCorrespondence, pairs: list[PairData], batch_s
             scale = batch.target_diameter()
             mask = mask & batch.source.sample_mask
             # errors between samples: [B, n, m] from the targets' [m, N] tables, never N x N
-            stats = summarize_batch(dist, result.index, scale, mask=mask,
-                                    dist_from_sym_gt=sym_dist)
+            stats = summarize_batch(dist, result.index, scale, mask=mask, dist_from_sym_gt=sym_dist)
             for b in range(batch.batch_size):
                 n = int(mask[b].sum())
                 m = int(batch.target.sample_mask[b].sum())
                 floor = sampling_floor(dist[b, :n, :m].double(), torch.arange(m), float(scale[b]))
                 floor_avg = float(torch.nanmean(floor))
-                rows.append({
-                    "name": batch.names[b],
-                    "D_avg": float(stats["D_avg"][b]),
-                    "D_max": float(stats["D_max"][b]),
-                    "floor": floor_avg,
-                    "floor_ratio": float(stats["D_avg"][b]) / floor_avg,
-                    "auc": float(stats["auc"][b]),
-                    "auc_sym": float(stats["auc_sym"][b]),
-                    "flip_rate": float(stats["flip_rate"][b]),
-                })
+                rows.append(
+                    {
+                        "name": batch.names[b],
+                        "D_avg": float(stats["D_avg"][b]),
+                        "D_max": float(stats["D_max"][b]),
+                        "floor": floor_avg,
+                        "floor_ratio": float(stats["D_avg"][b]) / floor_avg,
+                        "auc": float(stats["auc"][b]),
+                        "auc_sym": float(stats["auc_sym"][b]),
+                        "flip_rate": float(stats["flip_rate"][b]),
+                    }
+                )
     return rows
 
 
@@ -208,14 +220,25 @@ def main() -> None:
     parser.add_argument("--num-samples", type=int, default=None)
     parser.add_argument("--batch-size", type=int, default=8)
     parser.add_argument("--lr", type=float, default=3e-3)
-    parser.add_argument("--temperature", type=float, default=0.1,
-                        help="Sinkhorn temperature of the training layer (relative to the cost)")
+    parser.add_argument(
+        "--temperature",
+        type=float,
+        default=0.1,
+        help="Sinkhorn temperature of the training layer (relative to the cost)",
+    )
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--test-on", choices=["michael", "cat"], default="michael",
-                        help="the held-out TOSCA family; the other one is used for training")
-    parser.add_argument("--full-resolution", action="store_true",
-                        help="also test on the full-resolution pair of the held-out family")
+    parser.add_argument(
+        "--test-on",
+        choices=["michael", "cat"],
+        default="michael",
+        help="the held-out TOSCA family; the other one is used for training",
+    )
+    parser.add_argument(
+        "--full-resolution",
+        action="store_true",
+        help="also test on the full-resolution pair of the held-out family",
+    )
     parser.add_argument("--cache", default=os.path.join("out", "cache"))
     parser.add_argument("--output", default=os.path.join("out", "train_features"))
     args = parser.parse_args()
@@ -233,12 +256,16 @@ def main() -> None:
 
     t0 = time.perf_counter()
     pre = preprocess(num_samples, 64, args.cache)
-    train = [SyntheticPairs(num_synthetic, resolution=1, pre_transform=pre, seed=args.seed)[i]
-             for i in range(num_synthetic)]
+    train = [
+        SyntheticPairs(num_synthetic, resolution=1, pre_transform=pre, seed=args.seed)[i]
+        for i in range(num_synthetic)
+    ]
     family = remeshed_family(trained_on, poses[trained_on], train_seeds, 3000)
     train_tosca = family_pairs(family, pre, cross_only=False)
-    val = [SyntheticPairs(8, resolution=1, pre_transform=pre, seed=1000 + args.seed)[i]
-           for i in range(8)]
+    val = [
+        SyntheticPairs(8, resolution=1, pre_transform=pre, seed=1000 + args.seed)[i]
+        for i in range(8)
+    ]
     # the held-out family is never seen in training (other remeshing seeds as well)
     test_family = remeshed_family(held_out, poses[held_out], [101, 102], 5000)
     test = family_pairs(test_family, pre, cross_only=True)
@@ -247,9 +274,11 @@ def main() -> None:
     # orientation-consistent anchors (from the HKS) for the rows with the geodesic field
     anchors = PairAnchors(cache=args.cache)
     test = [anchors(pair) for pair in test]
-    print(f"data: {len(train)} synthetic + {len(train_tosca)} {trained_on} training pairs, "
-          f"{len(val)} validation, {len(test)} {held_out} test pairs, {num_samples} samples "
-          f"(prepared in {time.perf_counter() - t0:.0f} s)")
+    print(
+        f"data: {len(train)} synthetic + {len(train_tosca)} {trained_on} training pairs, "
+        f"{len(val)} validation, {len(test)} {held_out} test pairs, {num_samples} samples "
+        f"(prepared in {time.perf_counter() - t0:.0f} s)"
+    )
 
     net = SpectralFeatureNet(in_channels=16, width=32, out_channels=16, num_blocks=2)
     # temperature 0.1: at 0.05 the float32 plan is nearly a permutation and the implicit
@@ -264,24 +293,41 @@ def main() -> None:
     optimizer = torch.optim.Adam(net.parameters(), lr=args.lr)
     rng = np.random.default_rng(args.seed)
 
-    history = {"step_loss": [], "epoch": [], "train_loss": [], "val_D_avg": [], "val_auc": [],
-               "val_flip": [], "val_auc_sym": []}
+    history = {
+        "step_loss": [],
+        "epoch": [],
+        "train_loss": [],
+        "val_D_avg": [],
+        "val_auc": [],
+        "val_flip": [],
+        "val_auc_sym": [],
+    }
     base_val = mean_row(evaluate(baseline, val, args.batch_size))
-    print(f"validation, plain HKS: D_avg {base_val['D_avg']:.4f}  AUC {base_val['auc']:.3f}  "
-          f"AUC(sym) {base_val['auc_sym']:.3f}  flips {base_val['flip_rate']:.2f}")
+    print(
+        f"validation, plain HKS: D_avg {base_val['D_avg']:.4f}  AUC {base_val['auc']:.3f}  "
+        f"AUC(sym) {base_val['auc_sym']:.3f}  flips {base_val['flip_rate']:.2f}"
+    )
     rows = mean_row(evaluate(learned_eval, val, args.batch_size))
-    for key, value in (("epoch", 0), ("train_loss", float("nan")), ("val_D_avg", rows["D_avg"]),
-                       ("val_auc", rows["auc"]), ("val_flip", rows["flip_rate"]),
-                       ("val_auc_sym", rows["auc_sym"])):
+    for key, value in (
+        ("epoch", 0),
+        ("train_loss", float("nan")),
+        ("val_D_avg", rows["D_avg"]),
+        ("val_auc", rows["auc"]),
+        ("val_flip", rows["flip_rate"]),
+        ("val_auc_sym", rows["auc_sym"]),
+    ):
         history[key].append(value)
-    print(f"epoch   0  (untrained)         val D_avg {rows['D_avg']:.4f}  AUC {rows['auc']:.3f}  "
-          f"AUC(sym) {rows['auc_sym']:.3f}  flips {rows['flip_rate']:.2f}")
+    print(
+        f"epoch   0  (untrained)         val D_avg {rows['D_avg']:.4f}  AUC {rows['auc']:.3f}  "
+        f"AUC(sym) {rows['auc_sym']:.3f}  flips {rows['flip_rate']:.2f}"
+    )
     step_times = []
     for epoch in range(epochs):
         model.train()
         losses = []
         groups = list(batches(train, args.batch_size, rng)) + list(
-            batches(train_tosca, args.batch_size, rng))
+            batches(train_tosca, args.batch_size, rng)
+        )
         for i in rng.permutation(len(groups)):
             batch = collate_pairs(groups[i])
             start = time.perf_counter()
@@ -291,32 +337,49 @@ def main() -> None:
             torch.nn.utils.clip_grad_norm_(net.parameters(), 1.0)
             optimizer.step()
             if batch.batch_size == 8:
-                step_times.append((groups[i][0].name.startswith("synthetic"),
-                                   time.perf_counter() - start))
+                step_times.append(
+                    (groups[i][0].name.startswith("synthetic"), time.perf_counter() - start)
+                )
             losses.append(loss.item())
             history["step_loss"].append(loss.item())
         rows = mean_row(evaluate(learned_eval, val, args.batch_size))
-        for key, value in (("epoch", epoch + 1), ("train_loss", float(np.mean(losses))),
-                           ("val_D_avg", rows["D_avg"]), ("val_auc", rows["auc"]),
-                           ("val_flip", rows["flip_rate"]), ("val_auc_sym", rows["auc_sym"])):
+        for key, value in (
+            ("epoch", epoch + 1),
+            ("train_loss", float(np.mean(losses))),
+            ("val_D_avg", rows["D_avg"]),
+            ("val_auc", rows["auc"]),
+            ("val_flip", rows["flip_rate"]),
+            ("val_auc_sym", rows["auc_sym"]),
+        ):
             history[key].append(value)
-        print(f"epoch {epoch + 1:3d}  train loss {np.mean(losses):.4f}  val D_avg "
-              f"{rows['D_avg']:.4f}  AUC {rows['auc']:.3f}  AUC(sym) {rows['auc_sym']:.3f}  "
-              f"flips {rows['flip_rate']:.2f}")
+        print(
+            f"epoch {epoch + 1:3d}  train loss {np.mean(losses):.4f}  val D_avg "
+            f"{rows['D_avg']:.4f}  AUC {rows['auc']:.3f}  AUC(sym) {rows['auc_sym']:.3f}  "
+            f"flips {rows['flip_rate']:.2f}"
+        )
 
     synthetic_steps = [t for synthetic, t in step_times if synthetic]
     tosca_steps = [t for synthetic, t in step_times if not synthetic]
-    print(f"time per training step (forward+backward+update), batch of 8 pairs, "
-          f"{num_samples} samples, {args.threads} threads: synthetic (~900 vertices) median "
-          f"{np.median(synthetic_steps):.2f} s"
-          + (f", {trained_on} remeshed (~3K vertices) median {np.median(tosca_steps):.2f} s"
-             if tosca_steps else ""))
+    print(
+        f"time per training step (forward+backward+update), batch of 8 pairs, "
+        f"{num_samples} samples, {args.threads} threads: synthetic (~900 vertices) median "
+        f"{np.median(synthetic_steps):.2f} s"
+        + (
+            f", {trained_on} remeshed (~3K vertices) median {np.median(tosca_steps):.2f} s"
+            if tosca_steps
+            else ""
+        )
+    )
 
-    print(f"\nheld-out test: TOSCA {held_out} (never seen in training), same layer, hard "
-          "assignment;"
-          " D_avg/D_max/floor in units of the target's geodesic diameter")
-    header = (f"{'features':<16}{'pairs':>6}{'D_avg':>8}{'D_max':>8}{'floor':>8}"
-              f"{'ratio':>8}{'AUC':>7}{'AUC sym':>9}{'flips':>7}")
+    print(
+        f"\nheld-out test: TOSCA {held_out} (never seen in training), same layer, hard "
+        "assignment;"
+        " D_avg/D_max/floor in units of the target's geodesic diameter"
+    )
+    header = (
+        f"{'features':<16}{'pairs':>6}{'D_avg':>8}{'D_max':>8}{'floor':>8}"
+        f"{'ratio':>8}{'AUC':>7}{'AUC sym':>9}{'flips':>7}"
+    )
     print(header)
     table = {}
     evaluators = (
@@ -331,13 +394,19 @@ def main() -> None:
         rows = evaluate(evaluator, test, 4)
         table[label] = rows
         r = mean_row(rows)
-        print(f"{label:<16}{len(rows):>6}{r['D_avg']:>8.4f}{r['D_max']:>8.3f}{r['floor']:>8.4f}"
-              f"{r['floor_ratio']:>8.2f}{r['auc']:>7.3f}{r['auc_sym']:>9.3f}"
-              f"{r['flip_rate']:>7.2f}")
-    print("per pair (floor ratio / AUC), features only:\n  " + "\n  ".join(
-        f"{a['name']}: HKS {a['floor_ratio']:.2f}/{a['auc']:.3f}, learned "
-        f"{b['floor_ratio']:.2f}/{b['auc']:.3f}"
-        for a, b in zip(table["plain HKS"], table["learned"])))
+        print(
+            f"{label:<16}{len(rows):>6}{r['D_avg']:>8.4f}{r['D_max']:>8.3f}{r['floor']:>8.4f}"
+            f"{r['floor_ratio']:>8.2f}{r['auc']:>7.3f}{r['auc_sym']:>9.3f}"
+            f"{r['flip_rate']:>7.2f}"
+        )
+    print(
+        "per pair (floor ratio / AUC), features only:\n  "
+        + "\n  ".join(
+            f"{a['name']}: HKS {a['floor_ratio']:.2f}/{a['auc']:.3f}, learned "
+            f"{b['floor_ratio']:.2f}/{b['auc']:.3f}"
+            for a, b in zip(table["plain HKS"], table["learned"])
+        )
+    )
     learned, plain = mean_row(table["learned"]), mean_row(table["plain HKS"])
     initial = mean_row(table["untrained net"])
 
@@ -346,16 +415,22 @@ def main() -> None:
 
     for name, other in (("plain HKS", plain), ("the untrained network", initial)):
         verdict = "beat" if beats(learned, other) else "do NOT beat"
-        print(f"verdict on the held-out pairs: the learned features {verdict} {name} "
-              f"(floor ratio {other['floor_ratio']:.2f} -> {learned['floor_ratio']:.2f}, "
-              f"AUC {other['auc']:.3f} -> {learned['auc']:.3f}, AUC with flips allowed "
-              f"{other['auc_sym']:.3f} -> {learned['auc_sym']:.3f})")
+        print(
+            f"verdict on the held-out pairs: the learned features {verdict} {name} "
+            f"(floor ratio {other['floor_ratio']:.2f} -> {learned['floor_ratio']:.2f}, "
+            f"AUC {other['auc']:.3f} -> {learned['auc']:.3f}, AUC with flips allowed "
+            f"{other['auc_sym']:.3f} -> {learned['auc_sym']:.3f})"
+        )
 
     plot(history, base_val, os.path.join(args.output, "training_curve.png"))
-    torch.save({"state_dict": net.state_dict(), "history": history, "table": table},
-               os.path.join(args.output, "model.pt"))
-    print(f"saved {args.output}/training_curve.png and model.pt "
-          f"(total {time.perf_counter() - t0:.0f} s)")
+    torch.save(
+        {"state_dict": net.state_dict(), "history": history, "table": table},
+        os.path.join(args.output, "model.pt"),
+    )
+    print(
+        f"saved {args.output}/training_curve.png and model.pt "
+        f"(total {time.perf_counter() - t0:.0f} s)"
+    )
 
 
 def plot(history, base_val, path: str) -> None:
@@ -369,8 +444,11 @@ def plot(history, base_val, path: str) -> None:
     per_epoch = len(steps) / max(len(history["epoch"]) - 1, 1)
     axes[0].plot(steps / per_epoch, history["step_loss"], alpha=0.35, label="per step")
     axes[0].plot(history["epoch"][1:], history["train_loss"][1:], "o-", label="epoch mean")
-    axes[0].set(xlabel="epoch", ylabel="expected geodesic error / diameter",
-                title="training loss (mirror-tolerant)")
+    axes[0].set(
+        xlabel="epoch",
+        ylabel="expected geodesic error / diameter",
+        title="training loss (mirror-tolerant)",
+    )
     axes[0].legend()
     axes[1].plot(history["epoch"], history["val_D_avg"], "o-", label="learned")
     axes[1].axhline(base_val["D_avg"], color="gray", ls="--", label="plain HKS")
