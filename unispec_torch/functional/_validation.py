@@ -43,10 +43,10 @@ def check_float(
     if ndim is not None and x.dim() != ndim:
         raise TensorError(f"{name} must have {ndim} dims, got shape {_shape(x)}")
     if finite and x.numel() > 0:
-        finite_mask = torch.isfinite(x)
-        if bool(finite_mask.all()):  # the common case: skip the masked count
+        # common case, one pass: a finite sum means no NaN/inf (overflow falls through)
+        if bool(torch.isfinite(x.detach().sum())):
             return x
-        bad = ~finite_mask
+        bad = ~torch.isfinite(x)
         if allow_inf:
             bad &= ~(x == torch.inf)
         if mask is not None:

@@ -231,7 +231,7 @@ def sinkhorn(
         raise TensorError(f"need temperature > 0 and max_iter >= 1 (got {temperature}, {max_iter})")
     dtype, device = cost.dtype, cost.device
     scale = cost_scale(cost, mask_s, mask_t)
-    scaled = cost.masked_fill(~valid, 0.0) / (temperature * scale).view(B, 1, 1)
+    scaled = cost / (temperature * scale).view(B, 1, 1)
     n_valid = mask_s.sum(-1).to(dtype)
     m_valid = mask_t.sum(-1).to(dtype)
     if unmatched is None:
