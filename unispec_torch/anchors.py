@@ -571,7 +571,9 @@ def find_anchors(
         use_orientation: ``False`` drops every orientation test (the intrinsic-only
             baseline, for ablations).
         orientation_weight: weight of the orientation term in the anchors' induced maps
-            (:func:`geodesic_field_assignment`, units of ``d_max``; 0 = geodesic field only).
+            (:func:`geodesic_field_assignment`, units of ``d_max``), used only when every set
+            grown on the geodesic field alone induces a mirror map (near-midline seeds on a
+            symmetric shape: camel 01->05); 0 = never.
         curvature_s, curvature_t: optional ``[n]`` / ``[m]`` fine-scale descriptors
             (:func:`disk_mean_curvature`); given, the grown sets are grouped into families of
             agreeing maps and the family whose maps best preserve the descriptor wins (then
@@ -642,31 +644,39 @@ def find_anchors(
         )
     scores = _score_triples(dist_s, dist_t, ci, cj, x, y, z, num_score)
     grow_frames = (frames_s, frames_t) if use_orientation else (None, None)
-    grown = []
-    for o in np.argsort(scores)[:num_grow]:
-        seed_s = ci[[x[o], y[o], z[o]]]
-        seed_t = cj[[x[o], y[o], z[o]]]
-        src, dst, proposed, rejected = _grow(
-            dist_s,
-            dist_t,
-            *grow_frames,
-            seed_s,
-            seed_t,
-            max_anchors=max_anchors,
-            grow_tolerance=grow_tolerance,
-            separation=separation,
-            orientation_weight=orientation_weight,
-        )
-        sample_map = geodesic_field_assignment(
-            dist_s, dist_t, src, dst, *grow_frames, orientation_weight
-        )
-        distortion = map_distortion(dist_s, dist_t, sample_map)
-        # a grown set that reverses most triples is a mirror map: rank it after every other
-        mirrored = use_orientation and (
-            orientation_agreement(frames_s, frames_t, sample_map, dist_s, num_triples=1000) < 0.5
-        )
-        grown.append(((bool(mirrored), distortion), src, dst, sample_map, proposed, rejected))
-    grown.sort(key=lambda g: g[0])
+
+    def grow_all(weight):
+        grown = []
+        for o in np.argsort(scores)[:num_grow]:
+            seed_s = ci[[x[o], y[o], z[o]]]
+            seed_t = cj[[x[o], y[o], z[o]]]
+            src, dst, proposed, rejected = _grow(
+                dist_s,
+                dist_t,
+                *grow_frames,
+                seed_s,
+                seed_t,
+                max_anchors=max_anchors,
+                grow_tolerance=grow_tolerance,
+                separation=separation,
+                orientation_weight=weight,
+            )
+            sample_map = geodesic_field_assignment(dist_s, dist_t, src, dst, *grow_frames, weight)
+            distortion = map_distortion(dist_s, dist_t, sample_map)
+            # a grown set that reverses most triples is a mirror map: rank it after every other
+            mirrored = use_orientation and (
+                orientation_agreement(frames_s, frames_t, sample_map, dist_s, num_triples=1000)
+                < 0.5
+            )
+            grown.append(((bool(mirrored), distortion), src, dst, sample_map, proposed, rejected))
+        return sorted(grown, key=lambda g: g[0])
+
+    grown = grow_all(0.0)
+    if use_orientation and orientation_weight > 0 and grown[0][0][0]:
+        # every set grown on the geodesic field maps to the mirror (midline seeds): grow again
+        # with the orientation term in the induced maps
+        messages.append("all anchor sets mirrored; regrown with the orientation term")
+        grown = grow_all(orientation_weight)
     if curvature_s is not None and curvature_t is not None:
         family, message = _choose_family(grown, dist_t, curvature_s, curvature_t, min_family)
         if message:

@@ -84,11 +84,12 @@ class MatcherConfig:
     Anchors: ``anchor_features``, ``anchor_candidates``, ``anchor_tolerance``,
     ``max_anchors``, ``anchor_grow`` (triples grown to full sets), ``use_orientation``,
     ``anchor_orientation_weight`` (orientation term of the anchors' induced maps, units of
-    ``d_max``), ``anchor_curvature_radius`` (disk of the curvature descriptor that picks
-    between anchor families, units of ``d_max``; None = lowest distortion wins; see
-    :func:`~unispec_torch.anchors.find_anchors`), ``assignment_orientation_weight``
-    (orientation disagreement with the anchors added to the final assignment cost, which is
-    divided by its mean first; 0 = off).
+    ``d_max``, used when every grown set is mirrored), ``anchor_curvature_radius`` (disk of
+    the curvature descriptor that picks between anchor families, units of ``d_max``;
+    None = lowest distortion wins; see :func:`~unispec_torch.anchors.find_anchors`),
+    ``assignment_orientation_weight``
+    (orientation disagreement with the anchors added to the final assignment cost, divided
+    by its mean first, when the plain assignment reverses most local triples; 0 = off).
 
     Refinement / outliers: ``refine`` (vertex-level), ``refine_passes``, ``refine_radius`` (in
     sample spacings), ``refine_scale`` (locality of the reference weights, units of
@@ -209,7 +210,14 @@ outlier factor 2 (scale .15)                final 0.026/0.092 m0.95
 assignment on signatures, + refinement      hard 0.041/0.40, final 0.028/0.153 m0.965
 num_eigenpairs 100 -> 50 (default) / 30    final 0.022/0.081, 0.024/0.076 / 0.025/0.128, 0.025/0.082
   (eigsh on cat: 5.0 s -> 2.2 s CPU)
-Full tables: notes/issue-4.md.
+anchor orientation weight .15, assignment orientation weight .75, curvature radius .03
+  (defaults; before: 0, 0, off), end to end, shuffled target, 200 samples:
+  cat 0.0182/0.071 flips 0 (before 0.0199/0.079, 1.3 %); michael 0.0246/0.097 flips 0.6 %
+  (before 0.354/0.949, 99 %: the turned-round family); remeshed michael 0.0237/0.108;
+  camel 01->05 orientation 0.61 (before 0.14, mirrored); assignment weight 0 / .5 / 1:
+  cat 0.0197/0.073 / 0.0188/0.071 / 0.0187/0.091, michael 0.0287/0.126 / 0.0245/0.097 /
+  0.0253/0.090, camel orientation 0.20 / 0.43 / 0.65.
+Full tables: notes/issue-4.md, notes/issue-4-michael.md.
 """
 
 
@@ -634,13 +642,24 @@ class ShapeMatcher:
         )
 
     def _penalty(self, ps, pt, anchors):
-        """``[n, m]`` orientation term added to the final assignment (None when off)."""
+        """Orientation guard of the final assignment: ``(penalty [n, m], check)`` or None.
+
+        ``check(hard)`` is True when the assignment reverses most local triples (a mirror
+        map); only then is the assignment redone with ``penalty`` (the orientation
+        disagreement with the anchors) added: as a permanent term it cost cat accuracy.
+        """
         weight = self.config.assignment_orientation_weight
         if weight <= 0 or not self.config.use_orientation or anchors.num_anchors < 2:
             return None
-        return weight * orientation_disagreement(
+        penalty = weight * orientation_disagreement(
             ps.frames, pt.frames, anchors.source, anchors.target
         )
+        pairwise = ps.normalized_pairwise
+
+        def mirrored(hard):
+            return orientation_agreement(ps.frames, pt.frames, hard, pairwise) < 0.5
+
+        return penalty, mirrored
 
     def _features(self, ps, pt, anchors):
         """Per-pair tensors of the learning layers: (f_s [n, C], f_t [m, C], D_s, D_t)."""
@@ -729,12 +748,11 @@ class ShapeMatcher:
         for b, (a, c, _, _) in enumerate(batch):
             n, m = a.shape[0], c.shape[0]
             pair_cost = cost[b, :n, :m]
-            if penalties is not None and penalties[b] is not None:
+            hard = _assign(pair_cost)
+            guard = None if penalties is None else penalties[b]
+            if guard is not None and guard[1](hard):
                 # orientation w.r.t. the anchors, on the cost's own scale
-                pair_cost = pair_cost / max(np.abs(pair_cost).mean(), 1e-12) + penalties[b]
-            rows, cols = linear_sum_assignment(pair_cost)
-            hard = np.full(n, -1, dtype=np.int64)
-            hard[rows] = cols
+                hard = _assign(pair_cost / max(np.abs(pair_cost).mean(), 1e-12) + guard[0])
             out.append((soft[b, :n, :m], hard))
         return out
 
@@ -859,6 +877,14 @@ class ShapeMatcher:
                 start = (t_start[0], None)
                 results.append(self._finish(ps, pt, anchors, soft, hard, timings, start))
             return results
+
+
+def _assign(cost: np.ndarray) -> np.ndarray:
+    """Linear assignment of a ``[n, m]`` cost: target per source (-1 = left out)."""
+    rows, cols = linear_sum_assignment(cost)
+    hard = np.full(cost.shape[0], -1, dtype=np.int64)
+    hard[rows] = cols
+    return hard
 
 
 def default_num_threads() -> int:
