@@ -144,7 +144,9 @@ def unified_spectral_embedding(
 
     ``A = [[P, beta R], [beta R^T, Q]]`` with ``beta`` from
     :func:`~unispec_torch.functional.affinity.balance` (``balance=True``) or 1 (the paper);
-    ``L_sym = I - D^-1/2 A D^-1/2`` is diagonalised with batched ``torch.linalg.eigh``.
+    ``L_sym = I - D^-1/2 A D^-1/2`` is diagonalised with batched ``torch.linalg.eigh``
+    (when no gradient is needed on the CPU: only the bottom eigenpairs, LAPACK ``syevr``
+    per pair through scipy, ~2x faster; same eigenpairs up to rounding and sign).
     Per pair, every eigenvalue below ``trivial_tol`` (one per connected component of ``A``;
     counted, not assumed to be one) is dropped, the next ``dim`` are kept and
     ``U = D^-1/2 g`` is returned, so that ``L u = lambda D u`` and ``U^T D U = I``.
