@@ -174,6 +174,11 @@ def test_choose_family_prefers_the_family_that_keeps_curvature():
     assert "2 anchor families" in message
     mask, message = _choose_family(grown[2:], dist_t, curvature, curvature, min_family=2)
     assert mask.all() and message == ""  # one family: nothing to choose
+    # a lone oriented set beats a large mirrored family (camel 01->08)
+    lone = [((False, 0.03), None, None, identity, 0, 0)]
+    mirrored = [((True, 0.01), None, None, m, 0, 0) for m in (reverse, reverse, reverse)]
+    mask, _ = _choose_family(lone + mirrored, dist_t, curvature, curvature, min_family=2)
+    np.testing.assert_array_equal(mask, [True, False, False, False])
 
 
 @pytest.mark.slow

@@ -493,8 +493,8 @@ def _choose_family(grown, dist_t, curvature_s, curvature_t, min_family, same=0.1
     orientation and can have *lower* distortion than the truth (michael), so the families
     are told apart by the disk mean curvature: the group median over its sets of
     ``mean_i |c_S(i) - c_T(T i)| / std(c)``, among groups of at least ``min_family`` sets
-    (all groups when none is that large), mirrored groups last. Returns a boolean mask over
-    ``grown`` (sorted by key) and a message when more than one family competed.
+    (smaller groups after them), mirrored groups last. Returns a boolean mask over ``grown``
+    (sorted by key) and a message when more than one family competed.
     """
     leaders, label = [], []
     for g in grown:
@@ -517,15 +517,16 @@ def _choose_family(grown, dist_t, curvature_s, curvature_t, min_family, same=0.1
         ]
     )
     sizes = np.bincount(label)
-    eligible = sizes >= min(min_family, sizes.max())
+    small = sizes < min(min_family, sizes.max())
     ranking = []
-    for k in np.nonzero(eligible)[0]:
+    for k in range(len(leaders)):
         members = label == k
         mirrored = np.mean([grown[i][0][0] for i in np.nonzero(members)[0]]) > 0.5
-        ranking.append(((bool(mirrored), float(np.median(mismatch[members]))), k))
+        # a mirrored family never beats an oriented one, however few sets the latter has
+        ranking.append(((bool(mirrored), bool(small[k]), float(np.median(mismatch[members]))), k))
     ranking.sort()
     chosen = ranking[0][1]
-    summary = ", ".join(f"{sizes[k]} sets {key[1]:.3f}" for key, k in ranking)
+    summary = ", ".join(f"{sizes[k]} sets {key[2]:.3f}" for key, k in ranking)
     return label == chosen, f"{len(leaders)} anchor families (curvature mismatch: {summary})"
 
 
