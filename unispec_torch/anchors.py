@@ -572,9 +572,7 @@ def find_anchors(
         use_orientation: ``False`` drops every orientation test (the intrinsic-only
             baseline, for ablations).
         orientation_weight: weight of the orientation term in the anchors' induced maps
-            (:func:`geodesic_field_assignment`, units of ``d_max``), used only when every set
-            grown on the geodesic field alone induces a mirror map (near-midline seeds on a
-            symmetric shape: camel 01->05); 0 = never.
+            (:func:`geodesic_field_assignment`, units of ``d_max``; 0 = geodesic field only).
         curvature_s, curvature_t: optional ``[n]`` / ``[m]`` fine-scale descriptors
             (:func:`disk_mean_curvature`); given, the grown sets are grouped into families of
             agreeing maps and the family whose maps best preserve the descriptor wins (then
@@ -672,12 +670,9 @@ def find_anchors(
             grown.append(((bool(mirrored), distortion), src, dst, sample_map, proposed, rejected))
         return sorted(grown, key=lambda g: g[0])
 
-    grown = grow_all(0.0)
-    if use_orientation and orientation_weight > 0 and grown[0][0][0]:
-        # every set grown on the geodesic field maps to the mirror (midline seeds): grow again
-        # with the orientation term in the induced maps
-        messages.append("all anchor sets mirrored; regrown with the orientation term")
-        grown = grow_all(orientation_weight)
+    # the orientation term keeps the induced maps of near-midline seeds on the right side
+    # (without it camel 01->05 grew only mirrored sets, michael only left/right-mixed ones)
+    grown = grow_all(orientation_weight if use_orientation else 0.0)
     if curvature_s is not None and curvature_t is not None:
         family, message = _choose_family(grown, dist_t, curvature_s, curvature_t, min_family)
         if message:

@@ -84,7 +84,7 @@ class MatcherConfig:
     Anchors: ``anchor_features``, ``anchor_candidates``, ``anchor_tolerance``,
     ``max_anchors``, ``anchor_grow`` (triples grown to full sets), ``use_orientation``,
     ``anchor_orientation_weight`` (orientation term of the anchors' induced maps, units of
-    ``d_max``, used when every grown set is mirrored), ``anchor_curvature_radius`` (disk of
+    ``d_max``), ``anchor_curvature_radius`` (disk of
     the curvature descriptor that picks between anchor families, units of ``d_max``;
     None = lowest distortion wins; see :func:`~unispec_torch.anchors.find_anchors`),
     ``assignment_orientation_weight``
