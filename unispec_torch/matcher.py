@@ -88,8 +88,8 @@ class MatcherConfig:
     the curvature descriptor that picks between anchor families, units of ``d_max``;
     None = lowest distortion wins; see :func:`~unispec_torch.anchors.find_anchors`),
     ``assignment_orientation_weight``
-    (orientation disagreement with the anchors added to the final assignment cost, divided
-    by its mean first, when the plain assignment reverses most local triples; 0 = off).
+    (orientation disagreement with the anchors added to the final assignment cost, which is
+    divided by its mean first; 0 = off).
 
     Refinement / outliers: ``refine`` (vertex-level), ``refine_passes``, ``refine_radius`` (in
     sample spacings), ``refine_scale`` (locality of the reference weights, units of
@@ -642,24 +642,17 @@ class ShapeMatcher:
         )
 
     def _penalty(self, ps, pt, anchors):
-        """Orientation guard of the final assignment: ``(penalty [n, m], check)`` or None.
+        """``[n, m]`` orientation term of the final assignment (None when off).
 
-        ``check(hard)`` is True when the assignment reverses most local triples (a mirror
-        map); only then is the assignment redone with ``penalty`` (the orientation
-        disagreement with the anchors) added: as a permanent term it cost cat accuracy.
+        The orientation disagreement with the anchors (a sample and its mirror twin have
+        nearly the same signatures and embedding; the anchors' orientation tells them apart).
         """
         weight = self.config.assignment_orientation_weight
         if weight <= 0 or not self.config.use_orientation or anchors.num_anchors < 2:
             return None
-        penalty = weight * orientation_disagreement(
+        return weight * orientation_disagreement(
             ps.frames, pt.frames, anchors.source, anchors.target
         )
-        pairwise = ps.normalized_pairwise
-
-        def mirrored(hard):
-            return orientation_agreement(ps.frames, pt.frames, hard, pairwise) < 0.5
-
-        return penalty, mirrored
 
     def _features(self, ps, pt, anchors):
         """Per-pair tensors of the learning layers: (f_s [n, C], f_t [m, C], D_s, D_t)."""
@@ -748,11 +741,10 @@ class ShapeMatcher:
         for b, (a, c, _, _) in enumerate(batch):
             n, m = a.shape[0], c.shape[0]
             pair_cost = cost[b, :n, :m]
-            hard = _assign(pair_cost)
-            guard = None if penalties is None else penalties[b]
-            if guard is not None and guard[1](hard):
+            if penalties is not None and penalties[b] is not None:
                 # orientation w.r.t. the anchors, on the cost's own scale
-                hard = _assign(pair_cost / max(np.abs(pair_cost).mean(), 1e-12) + guard[0])
+                pair_cost = pair_cost / max(np.abs(pair_cost).mean(), 1e-12) + penalties[b]
+            hard = _assign(pair_cost)
             out.append((soft[b, :n, :m], hard))
         return out
 
