@@ -281,8 +281,8 @@ def main() -> None:
     )
 
     net = SpectralFeatureNet(in_channels=16, width=32, out_channels=16, num_blocks=2)
-    # temperature 0.1: at 0.05 the float32 plan is nearly a permutation and the implicit
-    # Sinkhorn backward becomes singular (see /work/notes/requests.md)
+    # temperature 0.1 by default: at 0.05 the float32 plan is nearly a permutation, whose
+    # implicit Sinkhorn backward is ill-conditioned (the ridge keeps it finite, not accurate)
     train_layer = UnifiedSpectralCorrespondence(hard=False, temperature=args.temperature)
     eval_layer = UnifiedSpectralCorrespondence(soft=False)
     model = LearnedFeatureCorrespondence(net, train_layer)
