@@ -26,7 +26,7 @@ Presets (:data:`PRESETS`):
   ``lambda = 1``, no degree balancing, no vertex refinement, no outlier control.
 - ``default``: constants chosen by measurement on the shared TOSCA pairs (cat0->cat1,
   michael1->michael2, both also against a decimated, vertex-shuffled target), see the sweep
-  table in ``/work/notes/issue-4.md`` and :data:`DEFAULT_EVIDENCE`.
+  table in ``docs/results.md`` and :data:`DEFAULT_EVIDENCE`.
 
 Nothing relies on vertex order or names: the samples, anchors and the evaluation are
 computed on each mesh independently.
