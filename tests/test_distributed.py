@@ -3,6 +3,7 @@ DistributedSampler; both ranks end with identical parameters and a finite, decre
 
 from __future__ import annotations
 
+import gc
 import os
 import time
 
@@ -32,6 +33,7 @@ from unispec_torch.transforms import (
 
 WORLD_SIZE = 2
 STEPS = 8
+TIMEOUT_S = 300
 
 
 def _model() -> torch.nn.Module:
@@ -68,6 +70,12 @@ def _worker(rank: int, init_file: str, pairs, out_dir: str) -> None:
         flat = torch.cat([p.detach().reshape(-1) for p in model.module.parameters()])
         torch.save({"params": flat, "losses": losses, "seen": seen},
                    os.path.join(out_dir, f"rank{rank}.pt"))
+        dist.barrier()
+        # Free DDP's reducer while the default group still holds the process group: when the
+        # reducer drops the last reference at interpreter exit, gloo's destructor joins its
+        # worker thread under the GIL, which that thread may need (seen to deadlock).
+        del model, optimizer, loader
+        gc.collect()
     finally:
         dist.destroy_process_group()
 
@@ -83,8 +91,14 @@ def pairs():
 @pytest.mark.slow  # worker processes: mostly interpreter start-up
 def test_two_ranks_agree_and_the_loss_decreases(tmp_path, pairs):
     start = time.perf_counter()
-    mp.spawn(_worker, args=(str(tmp_path / "init"), pairs, str(tmp_path)), nprocs=WORLD_SIZE,
-             join=True)
+    context = mp.start_processes(_worker, args=(str(tmp_path / "init"), pairs, str(tmp_path)),
+                                 nprocs=WORLD_SIZE, join=False, start_method="spawn")
+    # never hang the suite: a stuck rank fails the test after a generous deadline
+    while not context.join(timeout=5):
+        if time.perf_counter() - start > TIMEOUT_S:
+            for process in context.processes:
+                process.kill()
+            pytest.fail(f"DDP ranks did not finish within {TIMEOUT_S} s")
     elapsed = time.perf_counter() - start
     results = [torch.load(tmp_path / f"rank{r}.pt") for r in range(WORLD_SIZE)]
     # the sampler split the data: the ranks saw disjoint pairs
