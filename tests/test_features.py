@@ -149,7 +149,9 @@ def test_training_steps_lower_the_loss(batch):
         SpectralFeatureNet(in_channels=8, width=16, out_channels=8),
         UnifiedSpectralCorrespondence(dim=8, hard=False, temperature=0.1),
     )
-    optimizer = torch.optim.Adam(model.parameters(), lr=1e-2)
+    # lr 3e-3 as in the DDP test: the loss through the eigen-decomposition is jagged, and at
+    # 1e-2 Adam's first steps overshoot it (measured: 0.153 -> 0.176)
+    optimizer = torch.optim.Adam(model.parameters(), lr=3e-3)
     losses = []
     for _ in range(10):
         loss = correspondence_loss(model(batch), batch, symmetric=True)

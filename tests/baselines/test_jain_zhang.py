@@ -175,8 +175,11 @@ def test_mixed_batch_with_padding(synthetic_samples, camel_samples):
 
 
 def test_module_forms():
-    e = torch.randn(2, 25, 3)
-    res = BruteForceAlignment(chunk_size=7, backend="eager")(e, e[:, torch.randperm(25)])
+    # float64: in float32 the expanded ||a||^2 + ||b||^2 - 2ab of an exact copy rounds to ~1e-5
+    generator = torch.Generator().manual_seed(0)
+    e = torch.randn(2, 25, 3, generator=generator, dtype=torch.float64)
+    perm = torch.randperm(25, generator=generator)
+    res = BruteForceAlignment(chunk_size=7, backend="eager")(e, e[:, perm])
     assert torch.all(res.cost < 1e-5)
     assert "k=5" in repr(JainZhangCorrespondence())
 
