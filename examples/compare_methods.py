@@ -212,7 +212,7 @@ def compare_pair(label, source, target, gt, sym, pyfm_available) -> list[tuple[s
         result.timings.get("anchors", 0.0) + result.timings.get("correspondence", 0.0),
     )
 
-    f_s, f_t, d_s, d_t = (x[None] for x in matcher._features(ps, pt, result.anchors))
+    f_s, f_t, d_s, d_t = (x[None] for x in matcher.pair_features(ps, pt, result.anchors))
     res, t = timed(lambda: slh_assignment(f_s, f_t))
     add(
         "SLH only (same signatures)",

@@ -654,8 +654,21 @@ class ShapeMatcher:
             ps.frames, pt.frames, anchors.source, anchors.target
         )
 
-    def _features(self, ps, pt, anchors):
-        """Per-pair tensors of the learning layers: (f_s [n, C], f_t [m, C], D_s, D_t)."""
+    def pair_features(
+        self, ps: PreparedShape, pt: PreparedShape, anchors: AnchorResult
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The tensors the learning layers get for one pair (eq. 6 signatures and distances).
+
+        Args:
+            ps, pt: prepared source / target (:meth:`prepare`), ``n`` / ``m`` samples.
+            anchors: anchor correspondences between their samples (``MatchResult.anchors``).
+
+        Returns:
+            ``(f_s [n, C], f_t [m, C], D_s [n, n], D_t [m, m])`` in the configured dtype:
+            HKS concatenated with the geodesic field to the anchors (normalised as configured)
+            and the samples' geodesic distances. Baselines use them to run on exactly the
+            signatures of the unified method.
+        """
         from unispec_torch.functional.signatures import combine_signature_pair, geodesic_field
 
         cfg = self.config
@@ -838,7 +851,7 @@ class ShapeMatcher:
             ps, pt, anchors, timings, t_start = self._prepare_pair(source, target)
             t0, c0 = time.perf_counter(), time.process_time()
             ((soft, hard),) = self._correspond(
-                [self._features(ps, pt, anchors)], [self._penalty(ps, pt, anchors)]
+                [self.pair_features(ps, pt, anchors)], [self._penalty(ps, pt, anchors)]
             )
             timings["correspondence"] = time.perf_counter() - t0
             timings["correspondence_cpu"] = time.process_time() - c0
@@ -858,7 +871,7 @@ class ShapeMatcher:
             prepared = [self._prepare_pair(s, t) for s, t in pairs]
             t0 = time.perf_counter()
             outputs = self._correspond(
-                [self._features(ps, pt, a) for ps, pt, a, _, _ in prepared],
+                [self.pair_features(ps, pt, a) for ps, pt, a, _, _ in prepared],
                 [self._penalty(ps, pt, a) for ps, pt, a, _, _ in prepared],
             )
             per_pair = (time.perf_counter() - t0) / len(pairs)
