@@ -186,3 +186,130 @@ def test_gap_at_the_cut_warns_and_stays_finite():
         _distance_loss(weight, 3)(*inputs).backward()  # dim 3 splits the second pair
     assert any("repeated across the cut" in str(w.message) for w in caught)
     assert all(torch.isfinite(t.grad).all() for t in inputs)
+
+
+# --- the forward-only partial eigensolvers (Lanczos from LANCZOS_MIN_NODES nodes, syevr) ---
+
+
+def _geometric_laplacian(n, seed, copies=1):
+    """``L_sym`` of a Gaussian affinity on random points in the unit square (a smooth
+    spectrum like the real one); ``copies`` identical disconnected copies repeat every
+    eigenvalue exactly."""
+    rng = np.random.default_rng(seed)
+    x = rng.uniform(0, 1, (n, 2))
+    A = np.exp(-((x[:, None] - x[None]) ** 2).sum(-1) / (2 * 0.1**2))
+    np.fill_diagonal(A, 0)
+    A = scipy.linalg.block_diag(*[A] * copies)
+    s = 1 / np.sqrt(A.sum(1))
+    return np.eye(len(A)) - s[:, None] * A * s[None]
+
+
+def _same_subspace(v, ref, atol):
+    """Both have orthonormal columns spanning the same space (sign and rotation free)."""
+    np.testing.assert_allclose(v @ (v.T @ ref), ref, atol=atol)
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_lanczos_equals_dense_partial_eigh(dtype):
+    from unispec_torch.functional.embedding import _partial_eigh
+
+    L = _geometric_laplacian(400, 8).astype(dtype)
+    w, v = _partial_eigh(L, 14, "lanczos")
+    w_ref, v_ref = np.linalg.eigh(L.astype(np.float64))
+    tol = 1e-12 if dtype == np.float64 else 1e-5
+    assert w.dtype == dtype and v.shape == (400, 14)
+    np.testing.assert_allclose(w, w_ref[:14], atol=tol)
+    np.testing.assert_allclose(v.T @ v, np.eye(14), atol=10 * tol)
+    # columns 0..12: the gap to the 14th is what a subspace's accuracy depends on
+    _same_subspace(v[:, :13].astype(np.float64), v_ref[:, :13], atol=1e3 * tol)
+    w_evr, _ = _partial_eigh(L, 14, "evr")
+    np.testing.assert_allclose(w, w_evr, atol=tol)
+
+
+def test_lanczos_finds_exactly_repeated_eigenvalues():
+    from unispec_torch.functional.embedding import _partial_eigh
+
+    L = _geometric_laplacian(200, 9, copies=2)  # every eigenvalue twice, two zero modes
+    w, v = _partial_eigh(L, 12, "lanczos")
+    w_ref = np.linalg.eigvalsh(L)[:12]
+    np.testing.assert_allclose(w, w_ref, atol=1e-12)
+    assert abs(w[0]) < 1e-12 and abs(w[1]) < 1e-12 and w[2] > 1e-3
+    np.testing.assert_allclose(w[2::2], w[3::2], atol=1e-12)
+    np.testing.assert_allclose(v.T @ v, np.eye(12), atol=1e-10)
+
+
+def _kept_projector(U_s, U_t):
+    U = torch.cat([U_s, U_t], 1)[0]
+    return U @ U.mT
+
+
+@pytest.mark.parametrize("method", ["lanczos", "evr"])
+def test_forward_only_path_equals_the_differentiable_one(method, monkeypatch):
+    import unispec_torch.functional.embedding as embedding
+
+    rng = np.random.default_rng(10)
+    P, Q, R = (torch.tensor(a)[None] for a in _random_blocks(170, 180, rng, coupling=0.05))
+    forced = embedding._bottom_eigenpairs
+    monkeypatch.setattr(
+        embedding, "_bottom_eigenpairs", lambda L, d, t: forced(L, d, t, method=method)
+    )
+    fast = F.unified_spectral_embedding(P, Q, R, dim=10)  # no grad: the partial solver
+    inputs = [t.clone().requires_grad_(True) for t in (P, Q, R)]
+    full = F.unified_spectral_embedding(*inputs, dim=10)  # full eigh with backward
+    torch.testing.assert_close(fast[2], full[2].detach(), rtol=0, atol=1e-12)
+    torch.testing.assert_close(
+        _kept_projector(*fast[:2]),
+        _kept_projector(*(u.detach() for u in full[:2])),
+        rtol=0,
+        atol=1e-10,
+    )
+
+
+def test_lanczos_is_used_from_the_threshold_and_drops_two_trivial_modes(monkeypatch):
+    import unispec_torch.functional.embedding as embedding
+    from unispec_torch.functional.embedding import LANCZOS_MIN_NODES
+
+    calls = []
+    solver = embedding._partial_eigh
+    monkeypatch.setattr(
+        embedding, "_partial_eigh", lambda L, c, m: calls.append((c, m)) or solver(L, c, m)
+    )
+    rng = np.random.default_rng(11)
+    n = LANCZOS_MIN_NODES // 2
+    P, Q, R = (torch.tensor(a)[None] for a in _random_blocks(n, n, rng))
+    # R = 0: two components, so two zero modes; the range must grow past them
+    _, _, evals = F.unified_spectral_embedding(P, Q, 0 * R, dim=12, balance=False)
+    A = scipy.linalg.block_diag(P[0].numpy(), Q[0].numpy())
+    s = 1 / np.sqrt(A.sum(1))
+    all_evals = np.linalg.eigvalsh(np.eye(2 * n) - s[:, None] * A * s[None])
+    assert (all_evals < 1e-9).sum() == 2
+    np.testing.assert_allclose(evals[0].numpy(), all_evals[2:14], atol=1e-12)
+    assert calls == [(16, "lanczos")]  # dim + 4 holds both trivial modes: one call
+
+
+@pytest.mark.slow
+def test_lanczos_gives_the_same_matches_on_camel(shared_data, monkeypatch):
+    import unispec_torch.functional.embedding as embedding
+    from tests.functional.test_correspondence import _shape_tensors
+    from unispec_torch.mesh import farthest_point_sampling, load_mesh
+
+    shapes = []
+    for frame in ("01", "02"):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # the camel's known repairs
+            mesh = load_mesh(shared_data / "camel_gallop" / f"camel-gallop-{frame}.off")
+        samples, _ = farthest_point_sampling(mesh, 200)  # 400 nodes: the Lanczos path
+        shapes.append(_shape_tensors(mesh, samples, np.arange(4)))
+    (hs, ys, Ds), (ht, yt, Dt) = shapes
+    fs, ft = F.combine_signature_pair(hs, ys, ht, yt, 1.0)
+    solver = embedding._bottom_eigenpairs
+    results = {}
+    for method in ("lanczos", "evr"):
+        monkeypatch.setattr(
+            embedding, "_bottom_eigenpairs", lambda L, d, t, m=method: solver(L, d, t, method=m)
+        )
+        results[method] = F.unified_spectral_correspondence(fs, ft, Ds, Dt, dim=10, soft=False)
+    fast, dense = results["lanczos"], results["evr"]
+    torch.testing.assert_close(fast.evals, dense.evals, rtol=0, atol=1e-12)
+    torch.testing.assert_close(fast.cost, dense.cost, rtol=0, atol=1e-9)
+    assert torch.equal(fast.index, dense.index)

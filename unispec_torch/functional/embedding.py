@@ -2,8 +2,9 @@
 
 ``A = [[P, R], [R^T, Q]]``, ``D = diag(A 1)``, ``L = D - A``; the generalized problem
 ``L u = lambda D u`` is solved through ``L_sym = I - D^-1/2 A D^-1/2`` (same eigenvalues,
-``u = D^-1/2 g``) with batched :func:`torch.linalg.eigh`, every trivial (near-zero)
-eigenvector is dropped and the bottom ``d`` non-trivial ones are kept.
+``u = D^-1/2 g``) with batched :func:`torch.linalg.eigh` (forward-only on the CPU: a
+partial solver, Lanczos for large systems), every trivial (near-zero) eigenvector is
+dropped and the bottom ``d`` non-trivial ones are kept.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import warnings
 
 import numpy as np
 import scipy.linalg
+import scipy.sparse.linalg
 import torch
 from torch import Tensor
 
@@ -36,14 +38,51 @@ def default_trivial_tol(dtype: torch.dtype) -> float:
     return 1e-9 if dtype == torch.float64 else 1e-5
 
 
-def _bottom_eigenpairs(L: Tensor, dim: int, trivial_tol: float) -> tuple[Tensor, Tensor, Tensor]:
+#: From this many nodes (``n + m``) on, the forward-only path uses Lanczos (ARPACK) instead of
+#: LAPACK ``syevr``: O(N^2) per iteration against O(N^3); measured break-even about 300 here.
+LANCZOS_MIN_NODES = 320
+
+# Fixed Lanczos start (the same run gives the same rounding; any dense vector works, not the
+# trivial eigenvector D^1/2 1 itself, whose Krylov space is one-dimensional).
+_START_SEED = 0x5EED
+
+
+def _partial_eigh(L: np.ndarray, count: int, method: str) -> tuple[np.ndarray, np.ndarray]:
+    """Bottom ``count`` eigenpairs (ascending) of a symmetric matrix.
+
+    ``method="evr"``: LAPACK ``syevr`` restricted to an index range (skips most of the
+    back-transformation of a full ``eigh``). ``method="lanczos"``: ARPACK's implicitly
+    restarted Lanczos to machine precision (``tol=0``) from a fixed start vector; dense
+    matrix-vector products only, so O(N^2) per iteration. Its restarts also recover exactly
+    repeated eigenvalues (the start vector has a component in every eigenspace; tested on a
+    doubled spectrum). Falls back to ``syevr`` if ARPACK does not converge.
+    """
+    N = L.shape[0]
+    if method == "lanczos" and count < N // 2:
+        start = np.random.default_rng(_START_SEED).standard_normal(N).astype(L.dtype)
+        try:
+            w, v = scipy.sparse.linalg.eigsh(L, k=count, which="SA", tol=0, v0=start)
+        except scipy.sparse.linalg.ArpackNoConvergence:
+            pass
+        else:
+            order = np.argsort(w)
+            return w[order], v[:, order]
+    return scipy.linalg.eigh(L, subset_by_index=[0, count - 1], driver="evr", check_finite=False)
+
+
+def _bottom_eigenpairs(
+    L: Tensor, dim: int, trivial_tol: float, method: str | None = None
+) -> tuple[Tensor, Tensor, Tensor]:
     """Forward-only CPU path of :class:`_KeptEigenpairs`: only the bottom eigenpairs.
 
-    LAPACK ``syevr`` restricted to an index range skips most of the back-transformation
-    that a full ``eigh`` does (measured ~2x faster for 400 x 400 in float32). The range
-    starts at ``dim + 4`` and doubles until it holds every trivial mode plus ``dim``.
+    ``method`` None picks Lanczos from :data:`LANCZOS_MIN_NODES` nodes on (measured 3x
+    faster in float64 and 4x in float32 than ``syevr`` for 800 nodes), else ``syevr``
+    (see :func:`_partial_eigh`). The range starts at ``dim + 4`` and doubles until it holds
+    every trivial mode plus ``dim``.
     """
     B, N, _ = L.shape
+    if method is None:
+        method = "lanczos" if N >= LANCZOS_MIN_NODES else "evr"
     host = L.detach().numpy()
     kept_evecs = torch.empty(B, N, dim, dtype=L.dtype)
     kept_evals = torch.empty(B, dim, dtype=L.dtype)
@@ -51,9 +90,7 @@ def _bottom_eigenpairs(L: Tensor, dim: int, trivial_tol: float) -> tuple[Tensor,
     for b in range(B):
         count = min(dim + 4, N)
         while True:
-            w, v = scipy.linalg.eigh(
-                host[b], subset_by_index=[0, count - 1], driver="evr", check_finite=False
-            )
+            w, v = _partial_eigh(host[b], count, method)
             c = int((w < trivial_tol).sum())
             if c + dim <= count or count == N:
                 break
@@ -145,8 +182,9 @@ def unified_spectral_embedding(
     ``A = [[P, beta R], [beta R^T, Q]]`` with ``beta`` from
     :func:`~unispec_torch.functional.affinity.balance` (``balance=True``) or 1 (the paper);
     ``L_sym = I - D^-1/2 A D^-1/2`` is diagonalised with batched ``torch.linalg.eigh``
-    (when no gradient is needed on the CPU: only the bottom eigenpairs, LAPACK ``syevr``
-    per pair through scipy, ~2x faster; same eigenpairs up to rounding and sign).
+    (when no gradient is needed on the CPU: only the bottom eigenpairs, per pair through
+    scipy: ARPACK Lanczos from :data:`LANCZOS_MIN_NODES` nodes on, LAPACK ``syevr`` below;
+    same eigenpairs up to rounding and sign).
     Per pair, every eigenvalue below ``trivial_tol`` (one per connected component of ``A``;
     counted, not assumed to be one) is dropped, the next ``dim`` are kept and
     ``U = D^-1/2 g`` is returned, so that ``L u = lambda D u`` and ``U^T D U = I``.
