@@ -21,7 +21,7 @@ Metrics (:func:`unispec_torch.metrics.summarize`, target heat-method geodesics):
 ``D_max`` over the matched samples (diameter-normalised), the floor ratio ``D_avg / floor``
 (floor = best assignment between the two sample sets), ``AUC`` of the error curve up to 0.25
 (sqrt-area-normalised, Princeton convention), the symmetric flip rate, the matched fraction,
-and the method's wall time given the prepared shapes (shape preparation is listed once per
+and the method's wall and CPU time given the prepared shapes (shape preparation is listed once per
 pair). Default pairs: cat0 -> cat1 and michael1 -> michael2 (identity ground truth), and the
 same with the target remeshed to about 5K vertices and vertex-shuffled
 (:func:`unispec_torch.pairs.remesh`, :func:`unispec_torch.pairs.shuffle_vertices`). Run::
@@ -35,6 +35,9 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+
+#: Row groups selectable with ``--methods``.
+METHODS = ("unified", "slh", "hks", "jain-zhang", "mateus", "pyfm")
 
 
 def _parse() -> argparse.Namespace:
@@ -62,6 +65,14 @@ def _parse() -> argparse.Namespace:
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--jz-k", type=int, nargs="+", default=[4, 6])
     parser.add_argument("--no-pyfm", action="store_true")
+    parser.add_argument(
+        "--methods",
+        nargs="+",
+        choices=METHODS,
+        default=list(METHODS),
+        help="rows to compute (default all); e.g. '--methods pyfm' runs the slow pyFM rows "
+        "alone (pyFM takes minutes per row on the 28K-52K TOSCA meshes on one core)",
+    )
     parser.add_argument("--seed", type=int, default=0, help="remeshing seed")
     return parser.parse_args()
 
@@ -146,22 +157,22 @@ def make_targets(source_path, target_path, sym_path):
 def run_pyfm(source, target, samples) -> dict[bool, tuple[np.ndarray, float]]:
     """pyFM functional map (WKS) + ZoomOut, without and with the orientation term.
 
-    Returns ``{orientation: (target vertex of each source sample, seconds)}``; the shared
+    Returns ``{orientation: (target vertex of each source sample, (wall s, CPU s))}``; the shared
     preprocessing (spectra, descriptors) is counted in both times.
     """
     from pyFM.functional import FunctionalMapping
     from pyFM.mesh import TriMesh as PyFMMesh
 
-    start = time.perf_counter()
+    start, start_cpu = time.perf_counter(), time.process_time()
     # pyFM's p2p goes from mesh2 to mesh1: make the target mesh1
     model = FunctionalMapping(
         PyFMMesh(target.vertices, target.faces), PyFMMesh(source.vertices, source.faces)
     )
     model.preprocess(n_descr=100, descr_type="WKS", subsample_step=5, k_process=150)
-    prep = time.perf_counter() - start
+    prep = time.perf_counter() - start, time.process_time() - start_cpu
     out = {}
     for orientation in (False, True):
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), time.process_time()
         model.fit(
             K=(20, 20),
             w_descr=1.0,
@@ -172,7 +183,8 @@ def run_pyfm(source, target, samples) -> dict[bool, tuple[np.ndarray, float]]:
         )
         model.zoomout_refine(nit=16, step=5)
         p2p = np.asarray(model.get_p2p(n_jobs=1))
-        out[orientation] = (p2p[samples], prep + time.perf_counter() - start)
+        wall = prep[0] + time.perf_counter() - start
+        out[orientation] = (p2p[samples], (wall, prep[1] + time.process_time() - start_cpu))
     return out
 
 
@@ -188,9 +200,10 @@ def evaluate(pred_vertices, ps, pt, ctx) -> dict:
 
 
 def timed(fn):
-    start = time.perf_counter()
+    """``fn()``, and its (wall, CPU) seconds (CPU: this process, all threads)."""
+    start, start_cpu = time.perf_counter(), time.process_time()
     out = fn()
-    return out, time.perf_counter() - start
+    return out, (time.perf_counter() - start, time.process_time() - start_cpu)
 
 
 def compare_pair(label, source, target, gt, sym, pyfm_available) -> list[tuple[str, dict, float]]:
@@ -201,37 +214,45 @@ def compare_pair(label, source, target, gt, sym, pyfm_available) -> list[tuple[s
     ctx = {"dist": dist, "dist_sym": dist_sym, "diameter": float(geodesic_diameter(solver))}
     rows = []
 
-    def add(name, pred, seconds):
+    def add(name, pred, seconds):  # (wall, CPU or None)
         rows.append((name, evaluate(pred, ps, pt, ctx), seconds))
 
-    result, t = timed(lambda: matcher.match(ps, pt))
-    add("unified (default preset)", result.matches, t)
-    add(
-        "unified, embedding + LAP",
-        np.where(result.hard >= 0, pt.samples[result.hard], -1),
-        result.timings.get("anchors", 0.0) + result.timings.get("correspondence", 0.0),
-    )
-
-    f_s, f_t, d_s, d_t = (x[None] for x in matcher.pair_features(ps, pt, result.anchors))
-    res, t = timed(lambda: slh_assignment(f_s, f_t))
-    add(
-        "SLH only (same signatures)",
-        pt.samples[res.index[0].numpy()],
-        t + result.timings.get("anchors", 0.0),
-    )
-    hks_s = torch.as_tensor(ps.hks)[None]
-    hks_t = torch.as_tensor(pt.hks)[None]
-    for method, name in (("assignment", "HKS LAP"), ("nearest", "HKS NN")):
-        res, t = timed(lambda method=method: hks_matching(hks_s, hks_t, method=method))
-        add(name, pt.samples[res.index[0].numpy()], t)
+    if "unified" in ARGS.methods or "slh" in ARGS.methods:  # SLH-only uses its anchors
+        result, t = timed(lambda: matcher.match(ps, pt))
+    if "unified" in ARGS.methods:
+        add("unified (default preset)", result.matches, t)
+        add(
+            "unified, embedding + LAP",
+            np.where(result.hard >= 0, pt.samples[result.hard], -1),
+            # the matcher's own stage timings (wall only)
+            (result.timings.get("anchors", 0.0) + result.timings.get("correspondence", 0.0), None),
+        )
+    if "slh" in ARGS.methods:
+        f_s, f_t, d_s, d_t = (x[None] for x in matcher.pair_features(ps, pt, result.anchors))
+        res, t = timed(lambda: slh_assignment(f_s, f_t))
+        add(
+            "SLH only (same signatures)",
+            pt.samples[res.index[0].numpy()],
+            (t[0] + result.timings.get("anchors", 0.0), None),
+        )
+    if "hks" in ARGS.methods:
+        hks_s = torch.as_tensor(ps.hks)[None]
+        hks_t = torch.as_tensor(pt.hks)[None]
+        for method, name in (("assignment", "HKS LAP"), ("nearest", "HKS NN")):
+            res, t = timed(lambda method=method: hks_matching(hks_s, hks_t, method=method))
+            add(name, pt.samples[res.index[0].numpy()], t)
     dist_s = torch.as_tensor(ps.pairwise)[None]
     dist_t = torch.as_tensor(pt.pairwise)[None]
-    for k in ARGS.jz_k:
-        res, t = timed(lambda k=k: jain_zhang_correspondence(dist_s.float(), dist_t.float(), k=k))
-        add(f"Jain-Zhang k={k}", pt.samples[res.index[0].numpy()], t)
-    res, t = timed(lambda: mateus_correspondence(dist_s, dist_t, k=5))
-    add("Mateus k=5", pt.samples[res.index[0].numpy()], t)
-    if pyfm_available:
+    if "jain-zhang" in ARGS.methods:
+        for k in ARGS.jz_k:
+            res, t = timed(
+                lambda k=k: jain_zhang_correspondence(dist_s.float(), dist_t.float(), k=k)
+            )
+            add(f"Jain-Zhang k={k}", pt.samples[res.index[0].numpy()], t)
+    if "mateus" in ARGS.methods:
+        res, t = timed(lambda: mateus_correspondence(dist_s, dist_t, k=5))
+        add("Mateus k=5", pt.samples[res.index[0].numpy()], t)
+    if pyfm_available and "pyfm" in ARGS.methods:
         try:
             pyfm = run_pyfm(ps.mesh, pt.mesh, ps.samples)
         except Exception as exc:  # an external package: report, keep the table
@@ -239,16 +260,19 @@ def compare_pair(label, source, target, gt, sym, pyfm_available) -> list[tuple[s
             pyfm = {}
         for orientation, (pred, t) in pyfm.items():
             add(f"pyFM fmaps + ZoomOut{' + orientation' if orientation else ''}", pred, t)
+    floor = f"{rows[0][1]['floor_D_avg']:.4f}" if rows else "n/a (no rows)"
     print(
         f"\n### {label}  ({ps.mesh.num_vertices} -> {pt.mesh.num_vertices} vertices, "
-        f"{len(ps.samples)} / {len(pt.samples)} samples, preparation {prep:.1f} s, "
-        f"sampling floor D_avg {rows[0][1]['floor_D_avg']:.4f})"
+        f"{len(ps.samples)} / {len(pt.samples)} samples, preparation {prep[0]:.1f} s "
+        f"(CPU {prep[1]:.1f} s), "
+        f"sampling floor D_avg {floor})"
     )
-    print("| method | " + " | ".join(COLUMNS) + " | time (s) |")
-    print("|---" * (len(COLUMNS) + 2) + "|")
-    for name, stats, seconds in rows:
+    print("| method | " + " | ".join(COLUMNS) + " | wall (s) | CPU (s) |")
+    print("|---" * (len(COLUMNS) + 3) + "|")
+    for name, stats, (wall, cpu) in rows:
         cells = " | ".join(f"{stats[c]:.3f}" for c in COLUMNS)
-        print(f"| {name} | {cells} | {seconds:.2f} |", flush=True)
+        cpu_cell = "-" if cpu is None else f"{cpu:.2f}"
+        print(f"| {name} | {cells} | {wall:.2f} | {cpu_cell} |", flush=True)
     return rows
 
 
@@ -266,7 +290,7 @@ def main() -> int:
         print(f"missing meshes: {missing}", file=sys.stderr)
         return 1
     pyfm_available = False
-    if not ARGS.no_pyfm:
+    if not ARGS.no_pyfm and "pyfm" in ARGS.methods:
         try:
             from importlib.metadata import version
 
@@ -280,7 +304,8 @@ def main() -> int:
         f"torch {torch.__version__}, {ARGS.threads} thread(s), {ARGS.samples} samples per "
         "shape; D_avg/D_max/floor: diameter-normalised; AUC: sqrt(area), thresholds 0-0.25"
     )
-    for k in ARGS.jz_k:  # compile the fused search kernel now, not inside a timed row
+    for k in ARGS.jz_k if "jain-zhang" in ARGS.methods else []:
+        # compile the fused search kernel now, not inside a timed row
         e = torch.randn(1, 8, k)
         start = time.perf_counter()
         brute_force_alignment(e, e, backend="compiled")
