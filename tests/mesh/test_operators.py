@@ -116,14 +116,28 @@ def test_eigenpairs_retry_strategy(monkeypatch):
         raise RuntimeError("Factor is exactly singular")
 
     monkeypatch.setattr(operators_module, "_sparse_eigsh", failing)
+    monkeypatch.setattr(operators_module, "_mixed_precision_eigsh", failing)
     evals, evecs = laplacian_eigenpairs(L, mass, 6)  # dense fallback (N = 162)
-    assert len(calls) == 3 and calls[1] == pytest.approx(1e3 * calls[0])
+    assert len(calls) == 4 and calls[2] == pytest.approx(1e3 * calls[1])
     np.testing.assert_allclose(evals, reference, atol=1e-8)
     gram = evecs.T @ (mass[:, None] * evecs)
     np.testing.assert_allclose(gram, np.eye(6), atol=1e-10)
     monkeypatch.setattr(operators_module, "DENSE_FALLBACK_MAX_VERTICES", 10)
     with pytest.raises(SolverError, match="eigensolver failed for 6 eigenpairs.*singular"):
         laplacian_eigenpairs(L, mass, 6)
+
+
+def test_mixed_precision_falls_back_to_double_when_its_check_fails(monkeypatch, caplog):
+    mesh = load_mesh(trimesh.creation.icosphere(subdivisions=3))
+    L, mass = laplacian(mesh)
+    double, _ = laplacian_eigenpairs(L, mass, 10, precision="double")
+    monkeypatch.setattr(operators_module, "MIXED_PRECISION_AGREEMENT", 0.0)
+    with caplog.at_level("INFO", logger="unispec_torch.mesh.operators"):
+        evals, _ = laplacian_eigenpairs(L, mass, 10)
+    assert "mixed-precision eigenpairs rejected" in caplog.text
+    np.testing.assert_array_equal(evals, double)
+    with pytest.raises(ConfigError, match="precision must be 'mixed' or 'double'"):
+        laplacian_eigenpairs(L, mass, 10, precision="half")
 
 
 @pytest.fixture(scope="module")
@@ -141,6 +155,16 @@ def test_camel_operators_finite_with_one_zero_eigenvalue(camel_ops):
     assert np.isfinite(ops.evecs).all()
     assert ops.evals[0] == 0.0 and ops.evals[1] > 1e-6 * ops.evals[-1]
     assert _m_orthonormality_error(ops) < 1e-8
+
+
+def test_mixed_precision_equals_double_on_a_real_mesh(camel_ops):
+    mesh, ops = camel_ops  # mixed precision (the default)
+    L, mass = ops.stiffness, ops.mass
+    evals, evecs = laplacian_eigenpairs(L, mass, 30, precision="double")
+    np.testing.assert_allclose(ops.evals, evals, rtol=0, atol=1e-8 * evals[-1])
+    # the same subspaces: the first 20 mixed vectors lie in the span of the first 25 double ones
+    overlap = ops.evecs[:, :20].T @ (mass[:, None] * evecs[:, :25])
+    np.testing.assert_allclose(np.linalg.svd(overlap, compute_uv=False), 1.0, atol=1e-8)
 
 
 @pytest.mark.slow
