@@ -42,6 +42,7 @@ names.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
@@ -70,10 +71,20 @@ class OrientationFrames:
         gradients: float64 ``[n, n, 3]``: ``gradients[c, a]`` is the unit gradient of the
             geodesic distance to sample ``a``, evaluated at sample ``c``.
         normals: float64 ``[n, 3]`` unit vertex normals at the samples.
+
+    :meth:`turned` caches ``n_c x g_a(c)``, so that a triple's orientation
+    ``n_c . (g_a x g_b) = (n_c x g_a) . g_b`` is one gather and one dot product.
     """
 
     gradients: np.ndarray
     normals: np.ndarray
+    _turned: np.ndarray | None = field(default=None, init=False, repr=False, compare=False)
+
+    def turned(self) -> np.ndarray:
+        """float64 ``[n, n, 3]``: ``turned[c, a] = n_c x g_a(c)`` (computed once)."""
+        if self._turned is None:
+            self._turned = _cross(self.normals[:, None, :], self.gradients)
+        return self._turned
 
 
 @dataclass
@@ -237,6 +248,23 @@ def disk_mean_curvature(
     return (disk @ curvature) / np.maximum(disk.sum(1), 1e-300) * d_max
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a x b`` over the last axis (``np.cross`` costs more than the product on small arrays)."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], -1)
+
+
+def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1] + a[..., 2] * b[..., 2]
+
+
+@lru_cache(maxsize=64)
+def _pairs(k: int) -> tuple[np.ndarray, np.ndarray]:
+    """Index pairs ``a < b`` of ``k`` items (``np.triu_indices(k, 1)``, cached: called often)."""
+    return np.triu_indices(k, 1)
+
+
 def triple_orientation(frames: OrientationFrames, a, b, c) -> np.ndarray:
     """Signed sine ``n_c . (g_a(c) x g_b(c))`` for index arrays ``a, b, c`` (same length).
 
@@ -244,15 +272,7 @@ def triple_orientation(frames: OrientationFrames, a, b, c) -> np.ndarray:
     (``c`` near the geodesic through ``a`` and ``b``).
     """
     a, b, c = (np.asarray(x, dtype=np.int64) for x in (a, b, c))
-    g = frames.gradients
-    return np.einsum("ij,ij->i", frames.normals[c], np.cross(g[c, a], g[c, b]))
-
-
-def _weighted_agreement(frames_s, frames_t, a, b, c, A, B, C) -> tuple[float, float]:
-    s1 = triple_orientation(frames_s, a, b, c)
-    s2 = triple_orientation(frames_t, A, B, C)
-    w = np.abs(s1) * np.abs(s2)
-    return float(np.sum(w * (np.sign(s1) == np.sign(s2)))), float(w.sum())
+    return _dot(frames.turned()[c, a], frames.gradients[c, b])
 
 
 def orientation_agreement(
@@ -303,11 +323,11 @@ def orientation_disagreement(frames_s, frames_t, source, target) -> np.ndarray:
     sum_p |s_S| |s_T| = (|s_S|.|s_T| - s_S.s_T) / (2 |s_S|.|s_T|)``. It separates a sample
     from its mirror twin, which has the same geodesic field to midline anchors.
     """
-    pa, pb = np.triu_indices(len(source), 1)
+    source, target = np.asarray(source, dtype=np.int64), np.asarray(target, dtype=np.int64)
+    pa, pb = _pairs(len(source))
 
-    def signed(frames, anchors):
-        g = frames.gradients[:, anchors]  # [n, k, 3]
-        return np.einsum("id,ipd->ip", frames.normals, np.cross(g[:, pa], g[:, pb]))
+    def signed(frames, anchors):  # [n, P]
+        return _dot(frames.turned()[:, anchors[pa]], frames.gradients[:, anchors[pb]])
 
     ss, st = signed(frames_s, source), signed(frames_t, target)
     total = np.abs(ss) @ np.abs(st).T
@@ -359,9 +379,9 @@ def _local_consistency(dist_s, dist_t, sample_map) -> np.ndarray:
     """Per source sample: median |d_S(i, x) - d_T(T i, T x)| over the other samples."""
     ok = sample_map >= 0
     mapped = np.where(ok, sample_map, 0)
-    diff = np.abs(dist_s - dist_t[np.ix_(mapped, mapped)])
-    diff[:, ~ok] = np.nan
-    out = np.nanmedian(diff, 1)
+    cols = np.nonzero(ok)[0]
+    diff = np.abs(dist_s[:, cols] - dist_t[np.ix_(mapped, mapped[cols])])
+    out = np.median(diff, 1)
     out[~ok] = np.inf
     return out
 
@@ -393,33 +413,51 @@ def _candidate_triples(dist_s, dist_t, frames_s, frames_t, ci, cj, tolerance):
     return x[oriented], y[oriented], z[oriented], num_triples
 
 
-def _score_triples(dist_s, dist_t, ci, cj, x, y, z, num_score, chunk=256):
+def _score_triples(dist_s, dist_t, ci, cj, x, y, z, num_score, chunk=32):
+    """Distortion of each triple's induced map (nearest 3-anchor field) on ``num_score`` samples.
+
+    The row term ``|f_S|^2`` of the squared field distance is left out: it does not move the
+    argmin. Chunks of 32 triples keep the ``[chunk, s, m]`` blocks in cache.
+    """
     sub = np.arange(min(num_score, len(dist_s)))
     d_sub = dist_s[np.ix_(sub, sub)]
+    field_s = np.ascontiguousarray(dist_s[np.ix_(sub, ci)].T)  # [P, s]
+    field_t = np.ascontiguousarray(dist_t[:, cj].T)  # [P, m]
+    m = len(dist_t)
+    flat_t = dist_t.reshape(-1)
     scores = np.empty(len(x))
-    for s in range(0, len(x), chunk):
-        sl = slice(s, s + chunk)
-        fs = np.stack([dist_s[sub][:, ci[v[sl]]] for v in (x, y, z)], -1).transpose(1, 0, 2)
-        ft = np.stack([dist_t[:, cj[v[sl]]] for v in (x, y, z)], -1).transpose(1, 0, 2)
-        d2 = (
-            (fs**2).sum(-1)[:, :, None]
-            + (ft**2).sum(-1)[:, None, :]
-            - 2.0 * fs @ ft.transpose(0, 2, 1)
-        )
-        mapped = d2.argmin(2)  # [chunk, s]
-        scores[sl] = np.abs(d_sub[None] - dist_t[mapped[:, :, None], mapped[:, None, :]]).mean(
-            (1, 2)
-        )
+    for start in range(0, len(x), chunk):
+        sl = slice(start, start + chunk)
+        fs = np.stack([field_s[v[sl]] for v in (x, y, z)], -1)  # [c, s, 3]
+        ft = np.stack([field_t[v[sl]] for v in (x, y, z)], 1)  # [c, 3, m]
+        d2 = fs @ ft
+        d2 *= -2.0
+        d2 += (ft**2).sum(1)[:, None, :]
+        mapped = d2.argmin(2)  # [c, s]
+        diff = flat_t[mapped[:, :, None] * m + mapped[:, None, :]]
+        diff -= d_sub[None]
+        np.abs(diff, out=diff)
+        scores[sl] = diff.mean((1, 2))
     return scores
 
 
 def _orientation_ok(frames_s, frames_t, src, dst, i, j, min_agreement=0.8) -> bool:
-    """Does the pair (i, j) keep the orientation of the triples it forms with anchor pairs?"""
-    pa, pb = np.triu_indices(len(src), 1)
-    ii, jj = np.full(len(pa), i), np.full(len(pa), j)
-    ag1, tot1 = _weighted_agreement(frames_s, frames_t, src[pa], src[pb], ii, dst[pa], dst[pb], jj)
-    ag2, tot2 = _weighted_agreement(frames_s, frames_t, src[pa], ii, src[pb], dst[pa], jj, dst[pb])
-    return tot1 + tot2 > 0 and ag1 + ag2 >= min_agreement * (tot1 + tot2)
+    """Does the pair (i, j) keep the orientation of the triples it forms with anchor pairs?
+
+    Weighted agreement (``|s_S| |s_T|``) over the triples ``(a, b, i)`` and ``(a, i, b)`` of
+    every anchor pair ``(a, b)``, against ``(A, B, j)`` and ``(A, j, B)``.
+    """
+    pa, pb = _pairs(len(src))
+
+    def signs(frames, anchors, k):
+        g, turned = frames.gradients, frames.turned()
+        a, b = anchors[pa], anchors[pb]
+        return np.concatenate([_dot(turned[k, a], g[k, b]), _dot(turned[b, a], g[b, k])])
+
+    s1, s2 = signs(frames_s, src, i), signs(frames_t, dst, j)
+    w = np.abs(s1) * np.abs(s2)
+    total = w.sum()
+    return total > 0 and np.sum(w * (np.sign(s1) == np.sign(s2))) >= min_agreement * total
 
 
 def _grow(
@@ -437,42 +475,63 @@ def _grow(
     twins=0,
     orientation_weight=0.0,
 ):
+    """Grow one seed set; returns ``(source, target, proposed, rejected, sample_map)``.
+
+    ``sample_map`` is the induced map of the returned set (None when pruning changed it).
+    """
     source, target = list(source), list(target)
+    is_target = np.zeros(len(dist_t), dtype=bool)
+    is_target[target] = True
     proposed = rejected = 0
+    sample_map = None
     for _ in range(iterations):
         sample_map = geodesic_field_assignment(
             dist_s, dist_t, source, target, frames_s, frames_t, orientation_weight
         )
+        if len(source) >= max_anchors:
+            break  # nothing can be added: further iterations would repeat this map
         consistency = _local_consistency(dist_s, dist_t, sample_map)
         threshold = np.quantile(consistency[np.isfinite(consistency)], 0.5)
-        tried = np.zeros(len(dist_s), dtype=bool)
+        mapped_free = sample_map >= 0
+        mapped_free[mapped_free] = ~is_target[sample_map[mapped_free]]
+        candidate = (consistency <= threshold) & mapped_free
+        spread = dist_s[:, source].min(1)  # distance to the nearest anchor
+        added = 0
         while len(source) < max_anchors:
-            spread = dist_s[:, source].min(1)
-            ok = (consistency <= threshold) & (spread > separation) & ~tried
-            ok &= (sample_map >= 0) & ~np.isin(sample_map, target)
+            ok = candidate & (spread > separation)
             if not ok.any():
                 break
             i = int(np.argmax(np.where(ok, spread, -1.0)))  # farthest from the current anchors
-            tried[i] = True
+            candidate[i] = False
             proposed += 1
-            # the induced map's choice first, then the next-nearest in geodesic field: on a
-            # symmetric part the mirror twin has the same field but the opposite orientation
+            # the induced map's choice first, then (twins > 0) the next-nearest in geodesic
+            # field: on a symmetric part the mirror twin has the same field but the opposite
+            # orientation
             field = np.abs(dist_t[:, target] - dist_s[i, source][None, :]).max(1)
             field[target] = np.inf
-            order = [int(sample_map[i])] + [int(j) for j in np.argsort(field)[:twins]]
+            order = [int(sample_map[i])]
+            if twins > 0:
+                order += [int(j) for j in np.argsort(field)[:twins]]
             accepted = False
             for j in dict.fromkeys(order):
-                if j in target or field[j] > grow_tolerance:
+                if is_target[j] or field[j] > grow_tolerance:
                     continue
                 if frames_s is None or _orientation_ok(
                     frames_s, frames_t, np.array(source), np.array(target), i, j
                 ):
                     source.append(i)
                     target.append(j)
+                    is_target[j] = True
+                    candidate[sample_map == j] = False
+                    np.minimum(spread, dist_s[:, i], out=spread)
                     accepted = True
+                    added += 1
                     break
             if not accepted:
                 rejected += 1
+        if added == 0:
+            break  # same anchors: every further iteration would reject the same proposals
+        sample_map = None
     source, target = np.array(source), np.array(target)
     # prune anchors whose distances to the others disagree most
     while len(source) > 3:
@@ -482,7 +541,8 @@ def _grow(
             break
         source, target = np.delete(source, worst), np.delete(target, worst)
         rejected += 1
-    return source, target, proposed, rejected
+        sample_map = None
+    return source, target, proposed, rejected, sample_map
 
 
 def _choose_family(grown, dist_t, curvature_s, curvature_t, min_family, same=0.1):
@@ -649,7 +709,7 @@ def find_anchors(
         for o in np.argsort(scores)[:num_grow]:
             seed_s = ci[[x[o], y[o], z[o]]]
             seed_t = cj[[x[o], y[o], z[o]]]
-            src, dst, proposed, rejected = _grow(
+            src, dst, proposed, rejected, sample_map = _grow(
                 dist_s,
                 dist_t,
                 *grow_frames,
@@ -660,7 +720,10 @@ def find_anchors(
                 separation=separation,
                 orientation_weight=weight,
             )
-            sample_map = geodesic_field_assignment(dist_s, dist_t, src, dst, *grow_frames, weight)
+            if sample_map is None:
+                sample_map = geodesic_field_assignment(
+                    dist_s, dist_t, src, dst, *grow_frames, weight
+                )
             distortion = map_distortion(dist_s, dist_t, sample_map)
             # a grown set that reverses most triples is a mirror map: rank it after every other
             mirrored = use_orientation and (
