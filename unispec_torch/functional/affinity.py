@@ -344,10 +344,14 @@ def balance(
     B, n, m = R.shape
     mask_s = check_mask(mask_s, "mask_s", B, n, R.device)
     mask_t = check_mask(mask_t, "mask_t", B, m, R.device)
-    P, Q, R = zero_padding(P, mask_s), zero_padding(Q, mask_t), zero_padding(R, mask_s)
-    spatial = (P * pair_mask(mask_s, mask_s)).sum((1, 2)) + (Q * pair_mask(mask_t, mask_t)).sum(
-        (1, 2)
-    )
-    cross = 2.0 * (R * pair_mask(mask_s, mask_t)).sum((1, 2))
+    if bool(mask_s.all()) and bool(mask_t.all()):  # nothing to mask: plain sums
+        spatial = P.sum((1, 2)) + Q.sum((1, 2))
+        cross = 2.0 * R.sum((1, 2))
+    else:
+        P, Q, R = zero_padding(P, mask_s), zero_padding(Q, mask_t), zero_padding(R, mask_s)
+        spatial = (P * pair_mask(mask_s, mask_s)).sum((1, 2)) + (Q * pair_mask(mask_t, mask_t)).sum(
+            (1, 2)
+        )
+        cross = 2.0 * (R * pair_mask(mask_s, mask_t)).sum((1, 2))
     ok = (cross > 0) & (spatial > 0)
     return torch.where(ok, spatial / torch.where(ok, cross, torch.ones_like(cross)), 1.0)

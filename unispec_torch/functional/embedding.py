@@ -235,29 +235,31 @@ def unified_spectral_embedding(
     check_shape(Q, "Q", (B, m, m))
     mask_s = check_mask(mask_s, "mask_s", B, n, R.device)
     mask_t = check_mask(mask_t, "mask_t", B, m, R.device)
-    valid_ss, valid_tt = pair_mask(mask_s, mask_s), pair_mask(mask_t, mask_t)
-    valid_st = pair_mask(mask_s, mask_t)
-    check_float(P, "P", mask=valid_ss)
-    check_float(Q, "Q", mask=valid_tt)
-    check_float(R, "R", mask=valid_st)
     if dim < 1:
         raise SolverError(f"dim must be >= 1, got {dim}")
-    for name, x in (("P", P), ("Q", Q), ("R", R)):
+    # the common unpadded case skips every mask pass (each is a full pass over an n x m block)
+    padded = not (bool(mask_s.all()) and bool(mask_t.all()))
+    blocks = {"P": (P, mask_s, mask_s), "Q": (Q, mask_t, mask_t), "R": (R, mask_s, mask_t)}
+    for name, (x, mask_x, mask_y) in blocks.items():
+        valid = pair_mask(mask_x, mask_y) if padded else None
+        low, high = x.detach().aminmax()  # finite extremes: no NaN or inf anywhere
+        if not bool(torch.isfinite(low) & torch.isfinite(high)):
+            check_float(x, name, mask=valid)  # raises unless the bad values are padding
+        if padded:
+            x = x.masked_fill(~valid, 0.0)
+            low, high = x.detach().aminmax()
         # tolerance: rounding (or a finite-difference probe) may push a 0 slightly below
-        low, high = x.detach().aminmax()
         if bool(low < -1e-5 * torch.maximum(high, -low).clamp_min(1.0)):
             raise TensorError(f"{name} must be a non-negative affinity")
-    R = R.masked_fill(~valid_st, 0.0)
-    P = P.masked_fill(~valid_ss, 0.0)
-    Q = Q.masked_fill(~valid_tt, 0.0)
+        blocks[name] = x
+    P, Q, R = blocks["P"], blocks["Q"], blocks["R"]
     # eigh reads one triangle only; symmetrising makes the gradient the symmetric one
     P = 0.5 * (P + P.mT)
     Q = 0.5 * (Q + Q.mT)
     if balance:
         R = R * coupling_balance(P, Q, R, mask_s=mask_s, mask_t=mask_t).view(B, 1, 1)
     nodes = torch.cat([mask_s, mask_t], -1)  # [B, N]
-    A = torch.cat([torch.cat([P, R], -1), torch.cat([R.mT, Q], -1)], -2)  # padding is 0
-    degree = A.sum(-1)
+    degree = torch.cat([P.sum(-1) + R.sum(-1), Q.sum(-1) + R.sum(-2)], -1)  # A 1; padding is 0
     active = nodes & (degree > 0)
     isolated = int((nodes & ~active).sum())
     if isolated:
@@ -269,13 +271,27 @@ def unified_spectral_embedding(
         )
     safe_degree = torch.where(active, degree, torch.ones_like(degree))
     d_inv_sqrt = torch.where(active, safe_degree.rsqrt(), torch.zeros_like(degree))
-    normalized = d_inv_sqrt.unsqueeze(-1) * A * d_inv_sqrt.unsqueeze(-2)
-    diagonal = torch.where(active, 1.0, _PARKED_EIGENVALUE).to(A.dtype)
-    # d_inv_sqrt is 0 on padded and isolated nodes, so their rows/columns are already 0
-    L = torch.diag_embed(diagonal) - flush_tiny(normalized)
-    tol = default_trivial_tol(A.dtype) if trivial_tol is None else trivial_tol
+    d_s, d_t = d_inv_sqrt[:, :n], d_inv_sqrt[:, n:]
+
+    def off_diagonal(block: Tensor, left: Tensor, right: Tensor) -> Tensor:
+        # -D^-1/2 A D^-1/2, block by block: the 2n x 2n matrix A is never formed
+        return flush_tiny((left.unsqueeze(-1) * block) * (-right).unsqueeze(-2))
+
+    Rn = off_diagonal(R, d_s, d_t)
+    L = torch.cat(
+        [
+            torch.cat([off_diagonal(P, d_s, d_s), Rn], -1),
+            torch.cat([Rn.mT, off_diagonal(Q, d_t, d_t)], -1),
+        ],
+        -2,
+    )
+    # d_inv_sqrt is 0 on padded and isolated nodes, so their rows/columns are already 0;
+    # they are parked on the diagonal above the spectrum
+    diagonal = torch.where(active, 1.0, _PARKED_EIGENVALUE).to(L.dtype)
+    L.diagonal(dim1=-2, dim2=-1).add_(diagonal)  # in place: L is cat's fresh output
+    tol = default_trivial_tol(L.dtype) if trivial_tol is None else trivial_tol
     if gap_tol is None:
-        gap_tol = 64.0 * torch.finfo(A.dtype).eps
+        gap_tol = 64.0 * torch.finfo(L.dtype).eps
     g, evals, trivial = _KeptEigenpairs.apply(L, dim, tol, gap_tol)
     short = (active.sum(-1) < trivial + dim).nonzero().flatten().tolist()
     if short:
