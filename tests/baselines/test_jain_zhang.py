@@ -127,6 +127,19 @@ def test_embedding_is_the_top_eigenvectors_of_the_gaussian_kernel():
     assert torch.allclose((emb[0] ** 2).mean(0), torch.ones(4, dtype=torch.float64))
 
 
+@pytest.mark.parametrize("n", [40, 400])  # 400: the Lanczos path of the partial solver
+def test_forward_only_embedding_equals_the_full_eigh(n):
+    gen = torch.Generator().manual_seed(3)
+    pts = torch.rand(1, n, 3, generator=gen, dtype=torch.float64) * torch.tensor([3, 2, 1])
+    d = torch.cdist(pts, pts)
+    fast, evals = geodesic_affinity_embedding(d, 5)  # no gradient: top-5 only
+    full, evals_full = geodesic_affinity_embedding(d.requires_grad_(True), 5)  # full eigh
+    torch.testing.assert_close(evals, evals_full.detach(), rtol=1e-12, atol=1e-12)
+    # the same columns up to sign (the spectrum of this anisotropic set is simple)
+    signs = torch.sign((fast[0] * full[0].detach()).sum(0))
+    torch.testing.assert_close(fast[0], full[0].detach() * signs, rtol=0, atol=1e-8)
+
+
 def test_embedding_ignores_padding():
     gen = torch.Generator().manual_seed(2)
     pts = torch.rand(30, 3, generator=gen, dtype=torch.float64)

@@ -211,10 +211,10 @@ def _same_subspace(v, ref, atol):
 
 @pytest.mark.parametrize("dtype", [np.float64, np.float32])
 def test_lanczos_equals_dense_partial_eigh(dtype):
-    from unispec_torch.functional.embedding import _partial_eigh
+    from unispec_torch.functional.embedding import partial_eigh
 
     L = _geometric_laplacian(400, 8).astype(dtype)
-    w, v = _partial_eigh(L, 14, "lanczos")
+    w, v = partial_eigh(L, 14, "lanczos")
     w_ref, v_ref = np.linalg.eigh(L.astype(np.float64))
     tol = 1e-12 if dtype == np.float64 else 1e-5
     assert w.dtype == dtype and v.shape == (400, 14)
@@ -222,15 +222,15 @@ def test_lanczos_equals_dense_partial_eigh(dtype):
     np.testing.assert_allclose(v.T @ v, np.eye(14), atol=10 * tol)
     # columns 0..12: the gap to the 14th is what a subspace's accuracy depends on
     _same_subspace(v[:, :13].astype(np.float64), v_ref[:, :13], atol=1e3 * tol)
-    w_evr, _ = _partial_eigh(L, 14, "evr")
+    w_evr, _ = partial_eigh(L, 14, "evr")
     np.testing.assert_allclose(w, w_evr, atol=tol)
 
 
 def test_lanczos_finds_exactly_repeated_eigenvalues():
-    from unispec_torch.functional.embedding import _partial_eigh
+    from unispec_torch.functional.embedding import partial_eigh
 
     L = _geometric_laplacian(200, 9, copies=2)  # every eigenvalue twice, two zero modes
-    w, v = _partial_eigh(L, 12, "lanczos")
+    w, v = partial_eigh(L, 12, "lanczos")
     w_ref = np.linalg.eigvalsh(L)[:12]
     np.testing.assert_allclose(w, w_ref, atol=1e-12)
     assert abs(w[0]) < 1e-12 and abs(w[1]) < 1e-12 and w[2] > 1e-3
@@ -270,9 +270,11 @@ def test_lanczos_is_used_from_the_threshold_and_drops_two_trivial_modes(monkeypa
     from unispec_torch.functional.embedding import LANCZOS_MIN_NODES
 
     calls = []
-    solver = embedding._partial_eigh
+    arpack = embedding.scipy.sparse.linalg.eigsh
     monkeypatch.setattr(
-        embedding, "_partial_eigh", lambda L, c, m: calls.append((c, m)) or solver(L, c, m)
+        embedding.scipy.sparse.linalg,
+        "eigsh",
+        lambda L, k, **kw: calls.append((L.shape[0], k)) or arpack(L, k, **kw),
     )
     rng = np.random.default_rng(11)
     n = LANCZOS_MIN_NODES // 2
@@ -284,7 +286,7 @@ def test_lanczos_is_used_from_the_threshold_and_drops_two_trivial_modes(monkeypa
     all_evals = np.linalg.eigvalsh(np.eye(2 * n) - s[:, None] * A * s[None])
     assert (all_evals < 1e-9).sum() == 2
     np.testing.assert_allclose(evals[0].numpy(), all_evals[2:14], atol=1e-12)
-    assert calls == [(16, "lanczos")]  # dim + 4 holds both trivial modes: one call
+    assert calls == [(2 * n, 16)]  # Lanczos, once: dim + 4 holds both trivial modes
 
 
 @pytest.mark.slow

@@ -25,6 +25,7 @@ import math
 import warnings
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 from torch import Tensor, nn
 
@@ -36,6 +37,7 @@ from unispec_torch.baselines._common import (
 )
 from unispec_torch.errors import ConfigError, TensorError
 from unispec_torch.functional import embedding_cost, hard_assignment
+from unispec_torch.functional.embedding import partial_eigh
 
 # Elements of one eager chunk's [B, c, n, m] distance block (32 MB in float32).
 _DEFAULT_CHUNK_ELEMENTS = 1 << 23
@@ -131,6 +133,23 @@ def _cached_candidates(k: int, dtype: torch.dtype, device: torch.device):
     return transforms, signs_all, perms_all
 
 
+def _top_eigenpairs(affinity: Tensor, k: int) -> tuple[Tensor, Tensor]:
+    """Top-``k`` eigenpairs, descending: ``[B, k]``, ``[B, n, k]``.
+
+    Without a gradient on the CPU only those ``k`` are computed (the partial solvers of the
+    unified embedding, Lanczos for large ``n``), as the unified embedding does, so that the
+    two methods are timed with the same eigensolvers; else a full batched ``eigh``.
+    """
+    if affinity.requires_grad or affinity.device.type != "cpu":
+        evals, evecs = torch.linalg.eigh(affinity)
+        return evals.flip(-1)[:, :k], evecs.flip(-1)[:, :, :k]
+    host = affinity.detach().numpy()
+    pairs = [partial_eigh(-a, k) for a in host]  # bottom of -A = top of A
+    evals = torch.from_numpy(np.stack([-w for w, _ in pairs]))
+    evecs = torch.from_numpy(np.stack([v for _, v in pairs]))
+    return evals, evecs
+
+
 def geodesic_affinity_embedding(
     distances: Tensor,
     k: int,
@@ -180,9 +199,7 @@ def geodesic_affinity_embedding(
     # Padded rows become eigenvectors of eigenvalue -2n: always below the |lambda| <= n spectrum.
     pad_diag = (~mask).to(affinity.dtype) * (-2.0 * num)
     affinity = affinity + torch.diag_embed(pad_diag)
-    evals, evecs = torch.linalg.eigh(affinity)
-    evals = evals.flip(-1)[:, :k]
-    evecs = evecs.flip(-1)[:, :, :k]
+    evals, evecs = _top_eigenpairs(affinity, k)
     count = mask.sum(-1).to(evecs.dtype)
     scale = count.sqrt()[:, None, None].expand(-1, 1, k)
     if eigenvalue_weighting:

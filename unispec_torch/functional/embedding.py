@@ -47,17 +47,23 @@ LANCZOS_MIN_NODES = 320
 _START_SEED = 0x5EED
 
 
-def _partial_eigh(L: np.ndarray, count: int, method: str) -> tuple[np.ndarray, np.ndarray]:
-    """Bottom ``count`` eigenpairs (ascending) of a symmetric matrix.
+def partial_eigh(
+    L: np.ndarray, count: int, method: str | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Bottom ``count`` eigenpairs (ascending) of a symmetric matrix ``L [N, N]`` (numpy,
+    float32 or float64; forward only, no gradient): ``(w [count], v [N, count])``.
 
     ``method="evr"``: LAPACK ``syevr`` restricted to an index range (skips most of the
     back-transformation of a full ``eigh``). ``method="lanczos"``: ARPACK's implicitly
     restarted Lanczos to machine precision (``tol=0``) from a fixed start vector; dense
     matrix-vector products only, so O(N^2) per iteration. Its restarts also recover exactly
     repeated eigenvalues (the start vector has a component in every eigenspace; tested on a
-    doubled spectrum). Falls back to ``syevr`` if ARPACK does not converge.
+    doubled spectrum). Falls back to ``syevr`` if ARPACK does not converge. ``method``
+    None: Lanczos from :data:`LANCZOS_MIN_NODES` rows on, else ``syevr``.
     """
     N = L.shape[0]
+    if method is None:
+        method = "lanczos" if N >= LANCZOS_MIN_NODES else "evr"
     if method == "lanczos" and count < N // 2:
         start = np.random.default_rng(_START_SEED).standard_normal(N).astype(L.dtype)
         try:
@@ -77,12 +83,10 @@ def _bottom_eigenpairs(
 
     ``method`` None picks Lanczos from :data:`LANCZOS_MIN_NODES` nodes on (measured 3x
     faster in float64 and 4x in float32 than ``syevr`` for 800 nodes), else ``syevr``
-    (see :func:`_partial_eigh`). The range starts at ``dim + 4`` and doubles until it holds
+    (see :func:`partial_eigh`). The range starts at ``dim + 4`` and doubles until it holds
     every trivial mode plus ``dim``.
     """
     B, N, _ = L.shape
-    if method is None:
-        method = "lanczos" if N >= LANCZOS_MIN_NODES else "evr"
     host = L.detach().numpy()
     kept_evecs = torch.empty(B, N, dim, dtype=L.dtype)
     kept_evals = torch.empty(B, dim, dtype=L.dtype)
@@ -90,7 +94,7 @@ def _bottom_eigenpairs(
     for b in range(B):
         count = min(dim + 4, N)
         while True:
-            w, v = _partial_eigh(host[b], count, method)
+            w, v = partial_eigh(host[b], count, method)
             c = int((w < trivial_tol).sum())
             if c + dim <= count or count == N:
                 break
