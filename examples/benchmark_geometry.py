@@ -9,7 +9,9 @@ Stages (seconds):
 
 - ``load``: :func:`load_mesh` (read, validate, repair, orient).
 - ``laplacian``: robust Laplacian + lumped mass.
-- ``eig``: ``--k`` eigenpairs (shift-invert Lanczos).
+- ``eig``: ``--k`` eigenpairs (shift-invert Lanczos, mixed precision: the default).
+- ``eig64``: the same in float64 throughout (``precision="double"``): the baseline of
+  ``eig`` in the same process; not part of ``pipeline`` or ``all``.
 - ``solver``: :class:`GeodesicSolver` precomputation (heat method).
 - ``geod``: distances from ``--samples`` random sources (``solver.distances``).
 - ``fps``: ``--samples``-point farthest-point sampling from the extremity; it returns the
@@ -42,7 +44,7 @@ DEFAULT_MESHES = [
     "tosca/cat0.off",
     "tosca/michael1.off",
 ]
-STAGES = ["load", "laplacian", "eig", "solver", "geod", "fps"]
+STAGES = ["load", "laplacian", "eig", "eig64", "solver", "geod", "fps"]
 
 
 def _worker(path: str, runs: int, k: int, samples: int, threads: int) -> dict:
@@ -87,6 +89,10 @@ def _worker(path: str, runs: int, k: int, samples: int, threads: int) -> dict:
         evals, evecs = timed(
             "eig", lambda: laplacian_eigenpairs(L, mass, k, component_labels=labels)
         )
+        timed(
+            "eig64",
+            lambda: laplacian_eigenpairs(L, mass, k, component_labels=labels, precision="double"),
+        )
         solver = timed("solver", lambda: GeodesicSolver(mesh))
         sources = np.random.default_rng(0).choice(mesh.num_vertices, samples, replace=False)
         dist = timed("geod", lambda: solver.distances(sources))
@@ -109,7 +115,7 @@ def _worker(path: str, runs: int, k: int, samples: int, threads: int) -> dict:
     def medians(records):
         med = {stage: statistics.median(r[stage] for r in records) for stage in STAGES}
         med["pipeline"] = sum(med[s] for s in ("load", "laplacian", "eig", "solver", "fps"))
-        med["all"] = sum(med[s] for s in STAGES)
+        med["all"] = sum(med[s] for s in STAGES if s != "eig64")
         return med
 
     median, median_cpu = medians(walls), medians(cpus)
@@ -191,6 +197,12 @@ def main() -> None:
         "load average (1 min) before/after each mesh: "
         + ", ".join(
             f"{r['mesh']}={r['load_average'][0]:.1f}/{r['load_average'][1]:.1f}" for r in results
+        )
+    )
+    print(
+        "eig / eig64 (CPU): "
+        + ", ".join(
+            f"{r['mesh']}={r['median_cpu']['eig'] / r['median_cpu']['eig64']:.2f}" for r in results
         )
     )
     print("heat backends: " + ", ".join(f"{r['mesh']}={r['backend']}" for r in results))
