@@ -1,10 +1,11 @@
-"""Demo: match the embedded synthetic pair (or two files) and draw the result.
+"""The library's main job in a few lines of Python, on the embedded synthetic pair.
 
-    python examples/demo.py [--source S.off --target T.off] [--output DIR] [--preset paper]
+    python examples/demo.py [--output DIR] [--preset paper]
 
-Writes ``DIR/matches.png`` (both shapes, matched samples in the same colour, unmatched as
-crosses) and, with ground truth (synthetic pair, or ``--ground-truth identity``),
-``DIR/matches_curves.png`` with the cumulative error curves.
+The command-line twin is ``python -m unispec_torch demo`` (and ``match S T --plot`` for
+files); this script shows the same steps through the Python API: match, evaluate against the
+exact ground truth and the mirror map, draw. Writes ``DIR/matches.png`` (matched samples in
+the same colour) and ``DIR/matches_curves.png`` (cumulative error curves).
 """
 
 from __future__ import annotations
@@ -12,61 +13,46 @@ from __future__ import annotations
 import argparse
 import os
 
-os.environ.setdefault("OMP_NUM_THREADS", "2")
+os.environ.setdefault("OMP_NUM_THREADS", "1")  # before numpy: no oversubscription
 
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
 from unispec_torch.matcher import ShapeMatcher  # noqa: E402
-from unispec_torch.mesh import load_mesh  # noqa: E402
-from unispec_torch.pairs import evaluate_match, ground_truth_on_meshes  # noqa: E402
+from unispec_torch.mesh.synthetic import symmetry_map, synthetic_pair  # noqa: E402
+from unispec_torch.pairs import evaluate_match  # noqa: E402
 from unispec_torch.viz import plot_correspondence, plot_error_curves  # noqa: E402
 
 
-def main():
+def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--source")
-    parser.add_argument("--target")
-    parser.add_argument("--ground-truth", default=None)
-    parser.add_argument("--symmetry", default=None)
     parser.add_argument("--output", default="demo_output")
     parser.add_argument("--num-samples", type=int, default=200)
-    parser.add_argument("--preset", default="default")
+    parser.add_argument("--preset", default="default", choices=["default", "paper"])
     args = parser.parse_args()
     out = Path(args.output)
     out.mkdir(parents=True, exist_ok=True)
-    if args.source:
-        source, target = load_mesh(args.source), load_mesh(args.target)
-        gt = sym = None
-        if args.ground_truth:
-            gt, sym = ground_truth_on_meshes(source, target, args.ground_truth, args.symmetry)
-    else:
-        from unispec_torch.mesh.synthetic import symmetry_map, synthetic_pair
 
-        source, target = synthetic_pair(0)
-        gt, sym = np.arange(source.num_vertices), symmetry_map()
+    # two poses of one procedural animal: the vertex order is kept, so ground truth is identity
+    source, target = synthetic_pair(0)
     result = ShapeMatcher(args.preset, num_samples=args.num_samples).match(source, target)
     print(result.summary())
-    title = f"{source.name} -> {target.name} ({args.preset})"
+
+    summary = evaluate_match(result, np.arange(source.num_vertices), symmetry_map())
+    print(
+        f"D_avg {summary['D_avg']:.4f}  D_max {summary['D_max']:.4f} (/diameter), "
+        f"floor {summary['floor_D_avg']:.4f}, flip rate {summary['flip_rate']:.3f}"
+    )
+    title = f"synthetic pair ({args.preset})"
     plot_correspondence(
         source, target, result.source_samples, result.matches, out / "matches.png", title=title
     )
-    print(f"wrote {out / 'matches.png'}")
-    if gt is not None:
-        summary = evaluate_match(result, gt, sym)
-        print(
-            f"D_avg {summary['D_avg']:.4f}  D_max {summary['D_max']:.4f} (/diameter), "
-            f"matched {summary['matched_fraction']:.3f}, floor {summary['floor_D_avg']:.4f}, "
-            f"flip rate {summary['flip_rate']:.3f}"
-        )
-        plot_error_curves(
-            summary["curves"],
-            out / "matches_curves.png",
-            title=title,
-            xlabel="geodesic error / diameter",
-        )
-        print(f"wrote {out / 'matches_curves.png'}")
+    plot_error_curves(
+        summary["curves"], out / "matches_curves.png", title=title,
+        xlabel="geodesic error / diameter",
+    )
+    print(f"wrote {out / 'matches.png'} and {out / 'matches_curves.png'}")
 
 
 if __name__ == "__main__":
