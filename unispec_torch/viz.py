@@ -37,6 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
+from unispec_torch._checks import check_choice
 from unispec_torch.errors import ConfigError, MeshError, TensorError
 
 __all__ = [
@@ -393,8 +394,7 @@ def plot_correspondence(
         raise TensorError(
             f"{len(samples)} source samples but {len(matches)} matched target vertices"
         )
-    if align not in ("matches", "pca"):
-        raise ConfigError(f"align must be 'matches' or 'pca', got {align!r}")
+    check_choice(align, "align", ("matches", "pca"))
     given, path = path, _output_path(path)
 
     cs, rs = canonical_frame(vs, fs)
@@ -533,10 +533,7 @@ def plot_texture_transfer(
     """
     vs, fs = _mesh_arrays(mesh_s, "mesh_s")
     vt, ft = _mesh_arrays(mesh_t, "mesh_t")
-    if direction not in ("target_to_source", "source_to_target"):
-        raise ConfigError(
-            f"direction must be 'target_to_source' or 'source_to_target', got {direction!r}"
-        )
+    check_choice(direction, "direction", ("target_to_source", "source_to_target"))
     pull = direction == "target_to_source"
     length, n_values = (len(vt), len(vs)) if pull else (len(vs), len(vt))
     values = _indices(dense_map, "dense_map", n_values, allow_unmatched=True)

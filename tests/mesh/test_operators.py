@@ -56,7 +56,7 @@ def test_operator_properties(sphere):
         assert abs(L - L.T).max() < 1e-12
         np.testing.assert_allclose(np.asarray(L.sum(axis=1)).ravel(), 0, atol=1e-10)
         assert (mass > 0).all()
-    with pytest.raises(ConfigError, match="unknown Laplacian method 'fem'"):
+    with pytest.raises(ConfigError, match="method must be 'robust' or 'cotan', got 'fem'"):
         laplacian(sphere, method="fem")
 
 

@@ -54,6 +54,7 @@ import numpy as np
 import torch
 from torch_geometric.data import Dataset
 
+from unispec_torch._checks import check_choice
 from unispec_torch.data.pair import PairData
 from unispec_torch.data.preprocess import preprocess_collection
 from unispec_torch.errors import ConfigError, MeshFileError
@@ -127,8 +128,7 @@ class MeshPairDataset(Dataset):
         force_reload: bool = False,
         cache_size: int = 8,
     ) -> None:
-        if ground_truth not in GROUND_TRUTH:
-            raise ConfigError(f"ground_truth must be one of {GROUND_TRUTH}, got {ground_truth!r}")
+        check_choice(ground_truth, "ground_truth", GROUND_TRUTH)
         self.ground_truth = ground_truth
         self._raw_folder = Path(raw_folder) if raw_folder is not None else None
         self._mesh_filter = list(meshes) if meshes is not None else None

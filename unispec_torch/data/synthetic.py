@@ -23,8 +23,8 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
+from unispec_torch._checks import check_positive_int
 from unispec_torch.data.pair import PairData
-from unispec_torch.errors import ConfigError
 from unispec_torch.transforms._convert import mesh_to_data
 
 __all__ = ["SyntheticPairs"]
@@ -56,9 +56,7 @@ class SyntheticPairs(Dataset):
         amplitude: float = 1.0,
         vary_shape: bool = True,
     ) -> None:
-        if not isinstance(num_pairs, int) or num_pairs < 1:
-            raise ConfigError(f"num_pairs must be a positive int, got {num_pairs!r}")
-        self.num_pairs = num_pairs
+        self.num_pairs = check_positive_int(num_pairs, "num_pairs")
         self.resolution = resolution
         self.pre_transform = pre_transform
         self.transform = transform

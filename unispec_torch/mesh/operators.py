@@ -37,6 +37,7 @@ import scipy.linalg
 import scipy.sparse as sp
 import scipy.sparse.linalg as sla
 
+from unispec_torch._checks import check_choice, check_positive_int
 from unispec_torch.errors import ConfigError, SolverError
 from unispec_torch.mesh.io import TriMesh, connected_components, largest_component
 
@@ -132,7 +133,7 @@ def laplacian(mesh: TriMesh, *, method: str = "robust") -> tuple[sp.csr_matrix, 
     elif method == "cotan":
         stiffness, mass = cotangent_laplacian(mesh.vertices, mesh.faces)
     else:
-        raise ConfigError(f"unknown Laplacian method {method!r}; use 'robust' or 'cotan'")
+        check_choice(method, "method", ("robust", "cotan"))
     if not (np.isfinite(stiffness.data).all() and np.isfinite(mass).all()):
         raise SolverError(f"the {method} Laplacian of {mesh!r} is not finite")
     return stiffness, mass
@@ -328,8 +329,7 @@ def laplacian_eigenpairs(
         raise ConfigError(f"mass must be positive with shape [{n}], got shape {mass.shape}")
     if not isinstance(k, (int, np.integer)) or k < 1 or k > n:
         raise ConfigError(f"k must be an integer in [1, {n}] (the vertex count), got {k!r}")
-    if precision not in ("mixed", "double"):
-        raise ConfigError(f"precision must be 'mixed' or 'double', got {precision!r}")
+    check_choice(precision, "precision", ("mixed", "double"))
     L = sp.csr_matrix(L, dtype=np.float64)
     scale = float(np.max(L.diagonal() / mass))
     if not np.isfinite(scale) or scale <= 0:
@@ -454,10 +454,8 @@ def compute_operators(
     Returns:
         :class:`MeshOperators`.
     """
-    if components not in ("all", "largest"):
-        raise ConfigError(f"components must be 'all' or 'largest', got {components!r}")
-    if not isinstance(k, (int, np.integer)) or k < 1:
-        raise ConfigError(f"k must be a positive integer, got {k!r}")
+    check_choice(components, "components", ("all", "largest"))
+    check_positive_int(k, "k")
     if cache is not None:
         params = {"k": int(k), "method": method, "components": components}
         if precision != "mixed":  # keeps the keys of caches written before the option existed

@@ -5,7 +5,7 @@ from __future__ import annotations
 from torch_geometric.data import Data
 from torch_geometric.transforms import BaseTransform
 
-from unispec_torch.errors import ConfigError
+from unispec_torch._checks import check_choice, check_positive_int
 from unispec_torch.transforms._convert import as_cache, data_to_mesh
 
 __all__ = ["ComputeOperators"]
@@ -40,11 +40,8 @@ class ComputeOperators(BaseTransform):
     """
 
     def __init__(self, k: int = 100, *, method: str = "robust", cache=None) -> None:
-        if not isinstance(k, int) or k < 1:
-            raise ConfigError(f"k must be a positive int, got {k!r}")
-        if method not in ("robust", "cotan"):
-            raise ConfigError(f"method must be 'robust' or 'cotan', got {method!r}")
-        self.k = k
+        self.k = check_positive_int(k, "k")
+        check_choice(method, "method", ("robust", "cotan"))
         self.method = method
         self.cache = cache
 

@@ -6,7 +6,8 @@ import torch
 from torch_geometric.data import Data
 from torch_geometric.transforms import BaseTransform
 
-from unispec_torch.errors import ConfigError, MeshError
+from unispec_torch._checks import check_positive_int
+from unispec_torch.errors import MeshError
 
 __all__ = ["HeatKernelSignature"]
 
@@ -47,8 +48,8 @@ class HeatKernelSignature(BaseTransform):
         scaled: bool = True,
         log: bool = False,
     ) -> None:
-        if times is None and (not isinstance(num_times, int) or num_times < 1):
-            raise ConfigError(f"num_times must be a positive int, got {num_times!r}")
+        if times is None:
+            check_positive_int(num_times, "num_times")
         if times is not None:
             times = torch.as_tensor(times, dtype=torch.float64).reshape(-1)
         self.num_times = num_times

@@ -7,7 +7,8 @@ import torch
 from torch_geometric.data import Data
 from torch_geometric.transforms import BaseTransform
 
-from unispec_torch.errors import ConfigError, MeshError
+from unispec_torch._checks import check_choice
+from unispec_torch.errors import MeshError
 from unispec_torch.transforms._convert import as_cache, data_to_mesh
 
 __all__ = ["SampleGeodesics"]
@@ -39,8 +40,7 @@ class SampleGeodesics(BaseTransform):
     """
 
     def __init__(self, to: str = "samples", *, method: str = "heat", cache=None) -> None:
-        if to not in ("samples", "vertices", "both"):
-            raise ConfigError(f"to must be 'samples', 'vertices' or 'both', got {to!r}")
+        check_choice(to, "to", ("samples", "vertices", "both"))
         self.to = to
         self.method = method
         self.cache = cache

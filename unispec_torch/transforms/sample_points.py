@@ -9,7 +9,8 @@ import torch
 from torch_geometric.data import Data
 from torch_geometric.transforms import BaseTransform
 
-from unispec_torch.errors import ConfigError, SamplingError
+from unispec_torch._checks import check_choice, check_positive_int
+from unispec_torch.errors import SamplingError
 from unispec_torch.transforms._convert import as_cache, data_to_mesh
 
 __all__ = ["SamplePoints"]
@@ -54,13 +55,9 @@ class SamplePoints(BaseTransform):
         geodesics: str = "heat",
         cache=None,
     ) -> None:
-        if not isinstance(num_samples, int) or num_samples < 1:
-            raise ConfigError(f"num_samples must be a positive int, got {num_samples!r}")
-        if method not in ("fps", "importance"):
-            raise ConfigError(f"method must be 'fps' or 'importance', got {method!r}")
-        if start not in ("extremity", "random"):
-            raise ConfigError(f"start must be 'extremity' or 'random', got {start!r}")
-        self.num_samples = num_samples
+        self.num_samples = check_positive_int(num_samples, "num_samples")
+        check_choice(method, "method", ("fps", "importance"))
+        check_choice(start, "start", ("extremity", "random"))
         self.method = method
         self.start = start
         self.seed = seed
