@@ -60,6 +60,13 @@ def _parse() -> argparse.Namespace:
         action="store_true",
         help="skip the remeshed (~5K, shuffled) target variants",
     )
+    parser.add_argument(
+        "--variants",
+        nargs="+",
+        choices=["original", "remeshed"],
+        default=["original", "remeshed"],
+        help="target variants per pair (default both; --no-remeshed = original only)",
+    )
     parser.add_argument("--remesh-vertices", type=int, default=5000)
     parser.add_argument("--samples", type=int, default=200)
     parser.add_argument("--threads", type=int, default=1)
@@ -131,8 +138,8 @@ def make_targets(source_path, target_path, sym_path):
     sym_in = load_symmetry_map(sym_path, n_t_in) if sym_path else None
     gt, sym = ground_truth_on_meshes(source, target, "identity", sym_in)
     label = f"{Path(source_path).stem}->{Path(target_path).stem}"
-    out = [(label, source, target, gt, sym)]
-    if not ARGS.no_remeshed:
+    out = [(label, source, target, gt, sym)] if "original" in ARGS.variants else []
+    if not ARGS.no_remeshed and "remeshed" in ARGS.variants:
         coarse, seed_vertices, cell = remesh(target, ARGS.remesh_vertices, seed=ARGS.seed)
         shuffled, new_index = shuffle_vertices(coarse, seed=ARGS.seed + 1)
         # target vertex (loaded numbering) -> vertex of the shuffled coarse mesh
