@@ -315,3 +315,27 @@ def test_lanczos_gives_the_same_matches_on_camel(shared_data, monkeypatch):
     torch.testing.assert_close(fast.evals, dense.evals, rtol=0, atol=1e-12)
     torch.testing.assert_close(fast.cost, dense.cost, rtol=0, atol=1e-9)
     assert torch.equal(fast.index, dense.index)
+
+
+def test_partial_solvers_run_with_one_blas_thread(monkeypatch):
+    threadpoolctl = pytest.importorskip("threadpoolctl")
+    import unispec_torch.functional.embedding as embedding
+
+    seen = []
+    arpack, lapack = embedding.scipy.sparse.linalg.eigsh, embedding.scipy.linalg.eigh
+
+    def record(solver):
+        def wrapped(*args, **kwargs):
+            blas = [i for i in threadpoolctl.threadpool_info() if i["user_api"] == "blas"]
+            seen.append(max((i["num_threads"] for i in blas), default=1))
+            return solver(*args, **kwargs)
+
+        return wrapped
+
+    monkeypatch.setattr(embedding.scipy.sparse.linalg, "eigsh", record(arpack))
+    monkeypatch.setattr(embedding.scipy.linalg, "eigh", record(lapack))
+    L = _geometric_laplacian(200, 12)
+    with threadpoolctl.threadpool_limits(limits=2, user_api="blas"):
+        embedding.partial_eigh(L, 8, "lanczos")
+        embedding.partial_eigh(L, 8, "evr")
+    assert seen == [1, 1]

@@ -9,6 +9,8 @@ dropped and the bottom ``d`` non-trivial ones are kept.
 
 from __future__ import annotations
 
+import contextlib
+import functools
 import warnings
 
 import numpy as np
@@ -47,6 +49,31 @@ LANCZOS_MIN_NODES = 320
 _START_SEED = 0x5EED
 
 
+@functools.cache
+def _blas_controller():
+    """threadpoolctl's view of the loaded BLAS libraries (None without threadpoolctl).
+
+    Built once: limiting through it costs ~0.1 ms per call, against ~1.2 ms for a fresh
+    ``threadpool_limits`` (which re-scans the loaded libraries; mesh/operators.py uses that
+    one, once per mesh, where it does not matter).
+    """
+    try:
+        from threadpoolctl import ThreadpoolController
+    except ImportError:
+        return None
+    return ThreadpoolController()
+
+
+def _single_blas_thread():
+    """One BLAS thread for the small dense solves below: their mat-vecs and panel updates
+    are far too small to share, and on a busy 2-core machine two spinning OpenBLAS threads
+    made the 800-row Lanczos 50x slower in wall time (1.3 s against 24 ms, measured)."""
+    controller = _blas_controller()
+    if controller is None:
+        return contextlib.nullcontext()
+    return controller.limit(limits=1, user_api="blas")
+
+
 def partial_eigh(
     L: np.ndarray, count: int, method: str | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -58,22 +85,26 @@ def partial_eigh(
     restarted Lanczos to machine precision (``tol=0``) from a fixed start vector; dense
     matrix-vector products only, so O(N^2) per iteration. Its restarts also recover exactly
     repeated eigenvalues (the start vector has a component in every eigenspace; tested on a
-    doubled spectrum). Falls back to ``syevr`` if ARPACK does not converge. ``method``
+    doubled spectrum). Falls back to ``syevr`` if ARPACK does not converge. Both run with one
+    BLAS thread (:func:`_single_blas_thread`). ``method``
     None: Lanczos from :data:`LANCZOS_MIN_NODES` rows on, else ``syevr``.
     """
     N = L.shape[0]
     if method is None:
         method = "lanczos" if N >= LANCZOS_MIN_NODES else "evr"
-    if method == "lanczos" and count < N // 2:
-        start = np.random.default_rng(_START_SEED).standard_normal(N).astype(L.dtype)
-        try:
-            w, v = scipy.sparse.linalg.eigsh(L, k=count, which="SA", tol=0, v0=start)
-        except scipy.sparse.linalg.ArpackNoConvergence:
-            pass
-        else:
-            order = np.argsort(w)
-            return w[order], v[:, order]
-    return scipy.linalg.eigh(L, subset_by_index=[0, count - 1], driver="evr", check_finite=False)
+    with _single_blas_thread():
+        if method == "lanczos" and count < N // 2:
+            start = np.random.default_rng(_START_SEED).standard_normal(N).astype(L.dtype)
+            try:
+                w, v = scipy.sparse.linalg.eigsh(L, k=count, which="SA", tol=0, v0=start)
+            except scipy.sparse.linalg.ArpackNoConvergence:
+                pass
+            else:
+                order = np.argsort(w)
+                return w[order], v[:, order]
+        return scipy.linalg.eigh(
+            L, subset_by_index=[0, count - 1], driver="evr", check_finite=False
+        )
 
 
 def _bottom_eigenpairs(
