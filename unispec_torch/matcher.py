@@ -16,7 +16,8 @@ Pipeline of :meth:`ShapeMatcher.match` (per-stage wall times in ``MatchResult.ti
    unified embedding, Sinkhorn (soft) and linear assignment (hard), on one padded batch
    (:func:`~unispec_torch.functional.unified_spectral_correspondence`).
 7. ``refinement``: each match moved to the target *vertex* within ``refine_radius`` sample
-   spacings that best agrees with the geodesic distances to the other matches
+   spacings of its current position that best agrees with the geodesic distances to the
+   other matches, ``refine_passes`` times, the window following the match
    (:func:`refine_matches`), then matches that disagree with their neighbours are re-assigned
    by a global search or dropped (``-1``; :func:`reject_outliers`).
 
@@ -92,7 +93,8 @@ class MatcherConfig:
     divided by its mean first; 0 = off).
 
     Refinement / outliers: ``refine`` (vertex-level), ``refine_passes``, ``refine_radius`` (in
-    sample spacings), ``refine_scale`` (locality of the reference weights, units of
+    sample spacings), ``refine_follow`` (windows centred on the previous pass's vertices
+    rather than the assigned samples), ``refine_scale`` (locality of the reference weights, units of
     ``d_max``), ``outliers`` (detect / re-assign / drop), ``outlier_factor`` (a match is an
     outlier when its consistency cost exceeds ``outlier_factor`` times the median cost),
     ``min_matched_fraction`` (never drop more).
@@ -125,9 +127,10 @@ class MatcherConfig:
     assignment_orientation_weight: float = 0.75
     anchor_curvature_radius: float | None = 0.03
     refine: bool = True
-    refine_passes: int = 2
+    refine_passes: int = 6
     refine_radius: float = 2.0
     refine_scale: float = 0.07
+    refine_follow: bool = True
     outliers: bool = True
     outlier_factor: float = 3.0
     min_matched_fraction: float = 0.9
@@ -217,7 +220,14 @@ anchor orientation weight .15, assignment orientation weight .75, curvature radi
   camel 01->05 orientation 0.61 (before 0.14, mirrored); assignment weight 0 / .5 / 1:
   cat 0.0197/0.073 / 0.0188/0.071 / 0.0187/0.091, michael 0.0287/0.126 / 0.0245/0.097 /
   0.0253/0.090, camel orientation 0.20 / 0.43 / 0.65.
-Full tables: notes/issue-4.md, notes/issue-4-michael.md.
+refinement windows following the matches, 6 passes (defaults; before: windows pinned to the
+  assigned samples, 2 passes), same anchors and assignment, 200 samples, seeds 1-3:
+  remeshed cat 0.0282/0.077, 0.0261/0.284, 0.0228/0.068 -> 0.0262/0.076, 0.0197/0.084,
+  0.0209/0.067 (matched 0.96, 0.935, 0.97); remeshed michael 0.0237/0.108, 0.0199/0.098,
+  0.0254/0.145 -> 0.0224/0.114, 0.0133/0.075, 0.0208/0.098; cat 0.0182/0.071 -> 0.0181/0.074;
+  michael 0.0246/0.097 -> 0.0226/0.092. 4 passes: michael 0.0248/0.134; 2 passes following:
+  about the pinned figures.
+Full tables: docs/results.md and the issue-4 notes.
 """
 
 
@@ -312,43 +322,50 @@ class MatchResult:
 # ----------------------------------------------------------------------------- refinement
 
 
+def _windows(dist, centers, radius):
+    """Candidate vertices within about ``radius`` of each center vertex (-1 = none).
+
+    Only the samples' distance fields are known, so the ball around a vertex ``v`` is taken
+    from the field of its nearest sample ``k``: ``{c : d(k, c) < radius + d(k, v)}`` contains
+    the ball (triangle inequality) and is the ball itself when ``v`` is a sample.
+    """
+    out = [None] * len(centers)
+    valid = np.nonzero(centers >= 0)[0]
+    if len(valid) == 0:
+        return out
+    nearest = dist[:, centers[valid]].argmin(0)
+    for q, k in zip(valid, nearest):
+        out[q] = np.nonzero(dist[k] < radius + dist[k, centers[q]])[0]
+    return out
+
+
 def _refine_side(
-    query_dist,
-    other_dist,
-    ref_query_vertices,
-    ref_other_rows,
-    init_rows,
-    radius,
-    weights,
-    scale,
-    candidates=None,
+    query_dist, other_dist, ref_query_vertices, ref_other_rows, windows, weights, scale
 ):
-    """For each query row q: the vertex v of the other shape near ``init_rows[q]`` minimising
+    """For each query row q: the vertex v in ``windows[q]`` (other shape) minimising
     ``sum_r w_qr |query_dist[q, ref_query_vertices[r]] - other_dist[ref_other_rows[r], v]|``
     with ``w_qr = weights[r] exp(-(query_dist[q, ref]/scale)^2 / 2)`` (normalised)."""
-    nq = len(init_rows)
+    nq = len(windows)
     out = np.full(nq, -1, dtype=np.int64)
     cost = np.full(nq, np.inf)
     if len(ref_query_vertices) == 0:
         return out, cost
     da = query_dist[:, ref_query_vertices].astype(np.float32)  # [nq, R]
-    db = other_dist[ref_other_rows].astype(np.float32)  # [R, N_other]
-    base = weights.astype(np.float32)
+    # [N_other, R]: the rows of a window are contiguous
+    db = np.ascontiguousarray(other_dist[ref_other_rows].T, dtype=np.float32)
+    w = weights.astype(np.float32) * np.exp(-0.5 * (da / scale) ** 2)  # [nq, R]
+    total = w.sum(1)
     for q in range(nq):
-        if init_rows[q] < 0:
+        cand = windows[q]
+        if cand is None or len(cand) == 0 or not total[q] > 0:
             continue
-        if candidates is None:
-            cand = np.nonzero(other_dist[init_rows[q]] < radius)[0]
-        else:
-            cand = candidates
-        w = base * np.exp(-0.5 * (da[q] / scale) ** 2)
-        total = w.sum()
-        if total <= 0 or len(cand) == 0:
-            continue
-        c = (w @ np.abs(da[q][:, None] - db[:, cand])) / total
+        rows = db[cand]
+        rows -= da[q]
+        np.abs(rows, out=rows)
+        c = rows @ w[q]
         k = int(np.argmin(c))
         out[q] = cand[k]
-        cost[q] = float(c[k])
+        cost[q] = float(c[k]) / float(total[q])
     return out, cost
 
 
@@ -363,6 +380,8 @@ def refine_matches(
     scale: float = 0.15,
     passes: int = 2,
     reliability: np.ndarray | None = None,
+    source_samples: np.ndarray | None = None,
+    follow: bool = False,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Move each match to the target vertex that best agrees with the other matches.
 
@@ -374,6 +393,11 @@ def refine_matches(
     ``sum_j w |d_S(i, u_j) - d_T(j, v)|``. ``w`` favours references within about ``scale``
     (geodesics of distant points change more under a non-isometric deformation).
 
+    With ``follow`` the search windows of each pass are centred on the previous pass's
+    vertices instead of the initial samples, so a match can travel ``passes * radius``: the
+    errors left by the assignment are spatially coherent (a region slightly slid), and a
+    window pinned to the assigned sample cannot undo a slide longer than its radius.
+
     Args:
         dist_s: float ``[n, N_s]`` source-sample distance fields / source ``d_max``.
         dist_t: float ``[m, N_t]`` target-sample distance fields / target ``d_max``.
@@ -382,6 +406,9 @@ def refine_matches(
         radius_s, radius_t: search radii (units of ``d_max``).
         scale: locality of the reference weights; passes: alternations.
         reliability: optional float ``[n]`` weight of each source sample as a reference.
+        source_samples: int64 ``[n]`` source vertex of each source sample (needed by
+            ``follow``; default: the nearest vertex of each source field, its zero).
+        follow: re-centre the windows on the current vertices every pass.
 
     Returns:
         ``(matches [n] target vertex or -1, cost [n], source_vertex_of_target [m] or -1)``.
@@ -390,23 +417,31 @@ def refine_matches(
     sample_map = np.asarray(sample_map, dtype=np.int64)
     if sample_map.shape != (n,):
         raise TensorError(f"sample_map must be [{n}], got {sample_map.shape}")
+    if source_samples is None:
+        source_samples = np.asarray(dist_s).argmin(1)
+    source_samples = np.asarray(source_samples, dtype=np.int64)
     matched = np.nonzero(sample_map >= 0)[0]
     inverse = np.full(m, -1, dtype=np.int64)
     inverse[sample_map[matched]] = matched
     rel = np.ones(n) if reliability is None else np.asarray(reliability, dtype=np.float64)
     current = np.where(sample_map >= 0, target_samples[np.maximum(sample_map, 0)], -1)
+    source_of_target = np.where(inverse >= 0, source_samples[np.maximum(inverse, 0)], -1)
+    windows_s = _windows(dist_s, source_of_target, radius_s)
+    windows_t = _windows(dist_t, current, radius_t)
     cost = np.full(n, np.inf)
-    source_of_target = np.full(m, -1, dtype=np.int64)
     for _ in range(max(1, passes)):
         # target sample j -> source vertex; references: (target vertex t_i, source sample i)
         u, _ = _refine_side(
-            dist_t, dist_s, current[matched], matched, inverse, radius_s, rel[matched], scale
+            dist_t, dist_s, current[matched], matched, windows_s, rel[matched], scale
         )
         source_of_target = u
         refs = np.nonzero(u >= 0)[0]
         ref_w = np.where(inverse[refs] >= 0, rel[np.maximum(inverse[refs], 0)], 0.0)
-        v, cost = _refine_side(dist_s, dist_t, u[refs], refs, sample_map, radius_t, ref_w, scale)
+        v, cost = _refine_side(dist_s, dist_t, u[refs], refs, windows_t, ref_w, scale)
         current = v
+        if follow:
+            windows_s = _windows(dist_s, source_of_target, radius_s)
+            windows_t = _windows(dist_t, current, radius_t)
     return current, cost, source_of_target
 
 
@@ -450,23 +485,20 @@ def reject_outliers(
     nearest_sample = np.argmin(dist_s[:, source_of_target[refs]], 0)
     ref_w = (~outlier[nearest_sample]).astype(np.float64)
     all_vertices = np.arange(dist_t.shape[1])
-    reassigned = 0
-    for i in np.nonzero(outlier)[0]:
-        v, c = _refine_side(
-            dist_s[i : i + 1],
-            dist_t,
-            source_of_target[refs],
-            refs,
-            np.array([0]),
-            np.inf,
-            ref_w,
-            scale,
-            candidates=all_vertices,
-        )
-        if v[0] >= 0 and c[0] <= threshold:
-            matches[i] = v[0]
-            cost[i] = c[0]
-            reassigned += 1
+    flagged = np.nonzero(outlier)[0]
+    found, found_cost = _refine_side(
+        dist_s[flagged],
+        dist_t,
+        source_of_target[refs],
+        refs,
+        [all_vertices] * len(flagged),
+        ref_w,
+        scale,
+    )
+    better = (found >= 0) & (found_cost <= threshold)
+    matches[flagged[better]] = found[better]
+    cost[flagged[better]] = found_cost[better]
+    reassigned = int(better.sum())
     still = np.nonzero((matches >= 0) & (cost > threshold))[0]
     allowed = max(
         0, int(np.floor((1.0 - min_matched_fraction) * n + 1e-9)) - int(np.sum(matches < 0))
@@ -779,6 +811,8 @@ class ShapeMatcher:
                 radius_t=cfg.refine_radius * pt.spacing,
                 scale=cfg.refine_scale,
                 passes=cfg.refine_passes,
+                source_samples=ps.samples,
+                follow=cfg.refine_follow,
             )
             if cfg.outliers:
                 matches, cost, num_outliers, num_reassigned, num_dropped = reject_outliers(
