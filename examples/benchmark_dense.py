@@ -26,6 +26,8 @@ With ``--simulated r`` (default 0.04) each target also gets a row ``simulated``:
 step from sparse matches of a known quality (each source sample's true vertex moved to a
 random target vertex within ``r`` diameters), which separates the dense step from the
 sparse matcher's failures (michael: its anchors turn the body around, issue 4).
+With ``--baseline`` a row ``plain`` gives the dense step without the landmark guidance of
+the ZoomOut levels (``landmark_weight=0``) from the same matches.
 
 Pictures (``--plot-dir``): colour by source position carried to the target through the dense
 map (:func:`unispec_torch.viz.plot_texture_transfer`), for each pair and for a camel pair
@@ -176,6 +178,12 @@ def main():
         "this fraction of the diameter); 0 = off",
     )
     parser.add_argument("--camel", nargs="*", default=["camel-gallop-01", "camel-gallop-06"])
+    parser.add_argument(
+        "--baseline",
+        action="store_true",
+        help="also a row 'plain': the dense step without the landmark guidance of the ZoomOut "
+        "levels (landmark_weight=0), from the same sparse matches in the same process",
+    )
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     options = {}
@@ -223,6 +231,28 @@ def main():
                 f"{peak / 2**20:7.0f}  {match_s:6.1f}",
                 flush=True,
             )
+            if args.baseline:
+                base, base_s, base_cpu, base_peak = run_dense(
+                    result, 1, {**options, "landmark_weight": 0.0}
+                )
+                b = evaluate_dense(
+                    base.point_map.numpy(),
+                    gt,
+                    sym_t,
+                    solver,
+                    diameter,
+                    float(np.sqrt(target.area)),
+                    subset,
+                    args.seed,
+                )
+                print(
+                    f"  {'  plain':16s} {sparse['D_avg']:.4f}/  -    -       | {b['mean']:.4f}/"
+                    f"{b['max']:.4f}         {b['mean_area']:.4f}/{b['max_area']:.4f}  "
+                    f"{b['auc']:.3f} {b['flip']:.3f}   {b['mean'] / sparse['D_avg']:.2f}        "
+                    f"{b['evaluated']:6d}  {base_s:6.2f} {base_cpu:6.2f}  "
+                    f"{base_peak / 2**20:7.0f}",
+                    flush=True,
+                )
             if args.simulated > 0:
                 # the dense step from sparse matches of a set quality (the matcher's own are
                 # mirrored on michael, see issue 4): true vertex + random geodesic offset
