@@ -201,3 +201,34 @@ def test_anchors_on_a_real_pair_with_shuffled_target(shared_data):
     scale = np.sqrt(mesh.area)
     assert np.all(err < 0.1 * scale), err / scale
     assert res.orientation > 0.7
+
+
+def test_fast_triple_products_match_the_definitions():
+    """``(n x g_a) . g_b`` (cached) equals ``n . (g_a x g_b)``; the disagreement matrix equals
+    its weighted-sign definition, pair by pair."""
+    from unispec_torch.anchors import OrientationFrames
+
+    rng = np.random.default_rng(3)
+    n = 12
+    g = rng.normal(size=(n, n, 3))
+    g /= np.linalg.norm(g, axis=-1, keepdims=True)
+    nrm = rng.normal(size=(n, 3))
+    frames = OrientationFrames(g, nrm / np.linalg.norm(nrm, axis=1, keepdims=True))
+    a, b, c = rng.integers(0, n, size=(3, 50))
+    expected = np.einsum("ij,ij->i", frames.normals[c], np.cross(g[c, a], g[c, b]))
+    np.testing.assert_allclose(triple_orientation(frames, a, b, c), expected, atol=1e-12)
+    other = OrientationFrames(g[::-1, ::-1], frames.normals[::-1])
+    anchors_s, anchors_t = np.array([0, 4, 7, 9]), np.array([1, 4, 6, 10])
+    disagree = orientation_disagreement(frames, other, anchors_s, anchors_t)
+    brute = np.zeros((n, n))
+    for i in range(n):
+        for j in range(n):
+            num = den = 0.0
+            for p in range(4):
+                for q in range(p + 1, 4):
+                    s1 = triple_orientation(frames, [anchors_s[p]], [anchors_s[q]], [i])[0]
+                    s2 = triple_orientation(other, [anchors_t[p]], [anchors_t[q]], [j])[0]
+                    num += abs(s1 * s2) * (np.sign(s1) != np.sign(s2))
+                    den += abs(s1 * s2)
+            brute[i, j] = num / den
+    np.testing.assert_allclose(disagree, brute, atol=1e-9)

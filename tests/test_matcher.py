@@ -158,3 +158,24 @@ def test_refinement_and_outliers_on_exact_distances():
     )
     assert (flagged, reassigned, dropped) == (1, 1, 0)
     assert fixed[3] == samples[3]
+
+
+def test_refinement_windows_follow_the_matches():
+    """A swapped pair 0.2 apart with windows of radius 0.15: pinned windows cannot reach the
+    true vertices, windows that follow the matches get there in a few passes."""
+    x = np.linspace(0, 1, 101)
+    dist_all = np.abs(x[:, None] - x[None])
+    samples = np.arange(0, 101, 10)
+    dist = dist_all[samples]
+    sample_map = np.arange(len(samples))
+    sample_map[[5, 7]] = [7, 5]
+    kwargs = dict(radius_s=0.15, radius_t=0.15, scale=10.0, source_samples=samples)
+    pinned, _, _ = refine_matches(dist, dist, sample_map, samples, passes=4, **kwargs)
+    assert pinned[5] != 50 and pinned[7] != 70
+    assert abs(pinned[5] - 50) <= 15 and abs(pinned[7] - 70) <= 15  # stays in its window
+    followed, cost, back = refine_matches(
+        dist, dist, sample_map, samples, passes=4, follow=True, **kwargs
+    )
+    np.testing.assert_array_equal(followed, samples)
+    np.testing.assert_array_equal(back, samples)
+    assert cost.max() < 1e-6
