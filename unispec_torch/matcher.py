@@ -225,8 +225,9 @@ refinement windows following the matches, 6 passes (defaults; before: windows pi
   remeshed cat 0.0282/0.077, 0.0261/0.284, 0.0228/0.068 -> 0.0262/0.076, 0.0197/0.084,
   0.0209/0.067 (matched 0.96, 0.935, 0.97); remeshed michael 0.0237/0.108, 0.0199/0.098,
   0.0254/0.145 -> 0.0224/0.114, 0.0133/0.075, 0.0208/0.098; cat 0.0182/0.071 -> 0.0181/0.074;
-  michael 0.0246/0.097 -> 0.0226/0.092. 4 passes: michael 0.0248/0.134; 2 passes following:
-  about the pinned figures.
+  michael 0.0246/0.097 -> 0.0226/0.092. 4 passes: michael 0.0248/0.134; refine scale .05 /
+  .09 (6 passes): michael 0.0240/0.119 flips 4 % / cat 0.0209/0.081; travel capped at 4
+  spacings from the assigned sample: remeshed cat seed 1 0.0272/0.121.
 Full tables: docs/results.md and the issue-4 notes.
 """
 
