@@ -34,7 +34,7 @@ Pipeline of :func:`dense_correspondence`:
    (``coarse_assignment``), which makes the coarse map a bijection of the subsets. The
    coarse levels are *guided* by the matches (``landmark_weight``): the heat kernels of the
    landmarks (:func:`landmark_heat_kernels`) are appended to both embeddings of the
-   nearest-neighbour step, fading out over the first half of the levels, so that the
+   nearest-neighbour step, fading out linearly until the last level, so that the
    descent cannot drift to a map that shifts whole limbs;
 4. the final point map of **every** source vertex: exact chunked nearest neighbours
    (``search="exact"``), or on large meshes an inverted-file search over cells of the
@@ -1075,7 +1075,7 @@ def dense_correspondence(
     landmark_weight: float = 0.5,
     landmark_time: float = 1.0,
     final_landmark_weight: float = 0.0,
-    landmark_release: float = 0.5,
+    landmark_release: float = 1.0,
     refine_landmarks: bool = False,
     search: str = "auto",
     probes: int = 16,
@@ -1113,9 +1113,11 @@ def dense_correspondence(
             (0), 0.0185 (3), mean error / diameter.
         landmark_weight, landmark_time, landmark_release: the landmark guidance of the
             ZoomOut levels (:func:`zoomout`; ``landmark_weight=0``: plain ZoomOut). Measured
-            from simulated sparse matches (error 0.027 / diameter) on michael1 -> remeshed
-            michael2: 0.037 plain, 0.0075 guided; cat0 -> remeshed cat1 from the matcher's
-            matches: 0.0167 plain, 0.0176 guided.
+            on michael1 -> remeshed michael2 (mean error / diameter): from the matcher's
+            matches (0.022) 0.042 plain, 0.013 guided (0.041 with ``landmark_release=0.5``:
+            the drift happens on the fine levels too); from simulated matches (0.027)
+            0.037 plain, 0.0074 guided. cat0 -> remeshed cat1 from the matcher's matches:
+            0.0167 plain, 0.0178 guided (cat sits at the spectral floor either way).
         refine_landmarks: also append the landmark kernels in the refits on all vertices.
         final_landmark_weight: weight of the landmark kernels in the final search (0: none).
         search: ``"exact"`` (chunked brute force), ``"cells"`` (:func:`cell_nearest_neighbor`
@@ -1393,7 +1395,7 @@ _DEFAULTS = {
     "landmark_weight": 0.5,
     "landmark_time": 1.0,
     "final_landmark_weight": 0.0,
-    "landmark_release": 0.5,
+    "landmark_release": 1.0,
     "refine_landmarks": False,
     "search": "auto",
     "probes": 16,
