@@ -59,7 +59,12 @@ import torch  # noqa: E402
 
 from unispec_torch.dense import dense_correspondence, dense_geodesic_errors  # noqa: E402
 from unispec_torch.matcher import ShapeMatcher  # noqa: E402
-from unispec_torch.mesh import GeodesicSolver, geodesic_diameter, load_mesh  # noqa: E402
+from unispec_torch.mesh import (  # noqa: E402
+    GeodesicSolver,
+    compute_operators,
+    geodesic_diameter,
+    load_mesh,
+)
 from unispec_torch.metrics import auc, error_curve, load_symmetry_map  # noqa: E402
 from unispec_torch.pairs import evaluate_match  # noqa: E402
 
@@ -97,10 +102,14 @@ class PeakMemory:
         self.extra = self.peak - self.base
 
 
-def run_dense(result, repeats: int, options: dict, matches=None):
-    """The dense step, ``repeats`` times: (result, median wall s, median CPU s, peak bytes)."""
-    ops_s = result.source_operators.to_torch(torch.float32)
-    ops_t = result.target_operators.to_torch(torch.float32)
+def run_dense(result, repeats: int, options: dict, matches=None, operators=None):
+    """The dense step, ``repeats`` times: (result, median wall s, median CPU s, peak bytes).
+
+    ``operators``: ``(source, target)`` :class:`MeshOperators` to use instead of the
+    matcher's (``--eigenpairs``)."""
+    op_s, op_t = operators or (result.source_operators, result.target_operators)
+    ops_s = op_s.to_torch(torch.float32)
+    ops_t = op_t.to_torch(torch.float32)
     samples = torch.as_tensor(result.source_samples)
     matches = torch.as_tensor(result.matches if matches is None else matches)
     times, cpu, peaks = [], [], []
@@ -179,6 +188,13 @@ def main():
     )
     parser.add_argument("--camel", nargs="*", default=["camel-gallop-01", "camel-gallop-06"])
     parser.add_argument(
+        "--eigenpairs",
+        type=int,
+        default=0,
+        help="compute this many eigenpairs of both shapes for the dense step (ZoomOut up to "
+        "that size) instead of the matcher's; their cost is printed as eig_s (wall/CPU)",
+    )
+    parser.add_argument(
         "--baseline",
         action="store_true",
         help="also a row 'plain': the dense step without the landmark guidance of the ZoomOut "
@@ -216,7 +232,22 @@ def main():
             diameter = geodesic_diameter(solver)
             sym_t = mirror_on(target, target_in, gt, sym)
             sparse = evaluate_match(result, gt, sym_t, solver=solver, diameter=diameter)
-            dense, dense_s, dense_cpu, peak = run_dense(result, args.repeats, options)
+            operators = None
+            if args.eigenpairs:
+                t1, c1 = time.perf_counter(), time.process_time()
+                operators = tuple(
+                    compute_operators(mesh, k=args.eigenpairs) for mesh in (source, target)
+                )
+                print(
+                    f"    [{args.eigenpairs} eigenpairs of both shapes for the dense step: "
+                    f"eig_s {time.perf_counter() - t1:.1f} wall / {time.process_time() - c1:.1f} "
+                    f"CPU]",
+                    flush=True,
+                )
+                options = {"final_size": args.eigenpairs}
+            dense, dense_s, dense_cpu, peak = run_dense(
+                result, args.repeats, options, operators=operators
+            )
             pm = dense.point_map.numpy()
             subset = None if target.num_vertices <= 10_000 else args.eval_subset
             d = evaluate_dense(
@@ -233,7 +264,7 @@ def main():
             )
             if args.baseline:
                 base, base_s, base_cpu, base_peak = run_dense(
-                    result, 1, {**options, "landmark_weight": 0.0}
+                    result, 1, {**options, "landmark_weight": 0.0}, operators=operators
                 )
                 b = evaluate_dense(
                     base.point_map.numpy(),
@@ -259,7 +290,9 @@ def main():
                 fake, fake_avg = simulated_matches(
                     result, gt, solver, diameter, args.simulated, args.seed
                 )
-                sim, sim_s, sim_cpu, sim_peak = run_dense(result, 1, options, fake)
+                sim, sim_s, sim_cpu, sim_peak = run_dense(
+                    result, 1, options, fake, operators=operators
+                )
                 e = evaluate_dense(
                     sim.point_map.numpy(),
                     gt,
@@ -284,7 +317,9 @@ def main():
 
                 args.plot_dir.mkdir(parents=True, exist_ok=True)
                 path = args.plot_dir / f"dense_{name}_{label.split()[0]}.png"
-                pulled = run_dense(result, 1, {**options, "inverse": True})[0].inverse_map
+                pulled = run_dense(
+                    result, 1, {**options, "inverse": True}, operators=operators
+                )[0].inverse_map
                 plot_texture_transfer(
                     source,
                     target,

@@ -490,5 +490,11 @@ def test_dense_from_match_on_the_synthetic_pair():
     diameter = solver.distances([0]).max() * 1.0
     errors = dense_geodesic_errors(solver, dense, np.arange(source.num_vertices), diameter)
     assert errors["errors"].mean() < 0.03
+    # its own eigenpairs: ZoomOut up to that size
+    finer = dense_from_match(result, eigenpairs=60)
+    errors = dense_geodesic_errors(solver, finer, np.arange(source.num_vertices), diameter)
+    assert errors["errors"].mean() < 0.03
+    with pytest.raises(ConfigError, match="eigenpairs"):
+        dense_from_match(result, eigenpairs=0)
     with pytest.raises(ConfigError, match="unknown option|unexpected|search"):
         dense_from_match(result, search="nope")

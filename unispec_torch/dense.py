@@ -1476,13 +1476,19 @@ def dense_geodesic_errors(
 
 
 # ----------------------------------------------------------------------------- matcher glue
-def dense_from_match(result, *, dtype=torch.float32, device=None, **options) -> np.ndarray:
+def dense_from_match(
+    result, *, dtype=torch.float32, device=None, eigenpairs: int | None = None, **options
+) -> np.ndarray:
     """Dense map (int64 ``[N_s]``) from a :class:`~unispec_torch.matcher.MatchResult`.
 
     Uses the result's eigenpairs (``source_operators`` / ``target_operators``), the target
     mesh's faces and the refined sparse matches (``matches``, ``-1`` ignored) as landmarks.
     ``dtype`` / ``device``: where the dense step runs (default float32, the matcher's
-    device); other options are those of :func:`dense_correspondence`.
+    device); ``eigenpairs``: compute that many eigenpairs of both meshes for the dense step
+    instead (ZoomOut up to that size unless ``final_size`` is given): 200 instead of the
+    matcher's 100 took cat0 -> cat1 from 0.0156 to 0.0075 mean error / diameter (simulated
+    sparse input of 0.026), for about 2 x 10 CPU-s of eigensolves on 28K vertices and twice
+    the ZoomOut time; other options are those of :func:`dense_correspondence`.
 
     Example:
         >>> from unispec_torch.matcher import ShapeMatcher
@@ -1503,6 +1509,15 @@ def dense_from_match(result, *, dtype=torch.float32, device=None, **options) -> 
                 f"only); the dense map needs operators of the whole mesh"
             )
         ops.append(op)
+    if eigenpairs is not None:
+        from unispec_torch.mesh import compute_operators
+
+        eigenpairs = _check_size(eigenpairs, "eigenpairs")
+        ops = [
+            compute_operators(result.source_mesh, k=eigenpairs),
+            compute_operators(result.target_mesh, k=eigenpairs),
+        ]
+        options.setdefault("final_size", eigenpairs)
     if device is None:
         device = getattr(getattr(result, "config", None), "device", None) or "cpu"
     t_s = ops[0].to_torch(dtype, device)
