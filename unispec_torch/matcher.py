@@ -54,6 +54,7 @@ from unispec_torch.anchors import (
     orientation_disagreement,
 )
 from unispec_torch.errors import ConfigError, TensorError, UnispecError
+from unispec_torch.functional.embedding import _single_blas_thread
 
 __all__ = [
     "MatcherConfig",
@@ -802,30 +803,32 @@ class ShapeMatcher:
         dist_t = pt.sample_distances / pt.d_max
         matches = np.where(hard >= 0, pt.samples[np.maximum(hard, 0)], -1)
         num_outliers = num_reassigned = num_dropped = 0
-        if cfg.refine:
-            matches, cost, source_of_target = refine_matches(
-                dist_s,
-                dist_t,
-                hard,
-                pt.samples,
-                radius_s=cfg.refine_radius * ps.spacing,
-                radius_t=cfg.refine_radius * pt.spacing,
-                scale=cfg.refine_scale,
-                passes=cfg.refine_passes,
-                source_samples=ps.samples,
-                follow=cfg.refine_follow,
-            )
-            if cfg.outliers:
-                matches, cost, num_outliers, num_reassigned, num_dropped = reject_outliers(
+        # many small BLAS calls: a second (spinning) BLAS thread only costs on 2 busy cores
+        with _single_blas_thread():
+            if cfg.refine:
+                matches, cost, source_of_target = refine_matches(
                     dist_s,
                     dist_t,
-                    matches,
-                    cost,
-                    source_of_target,
-                    factor=cfg.outlier_factor,
+                    hard,
+                    pt.samples,
+                    radius_s=cfg.refine_radius * ps.spacing,
+                    radius_t=cfg.refine_radius * pt.spacing,
                     scale=cfg.refine_scale,
-                    min_matched_fraction=cfg.min_matched_fraction,
+                    passes=cfg.refine_passes,
+                    source_samples=ps.samples,
+                    follow=cfg.refine_follow,
                 )
+                if cfg.outliers:
+                    matches, cost, num_outliers, num_reassigned, num_dropped = reject_outliers(
+                        dist_s,
+                        dist_t,
+                        matches,
+                        cost,
+                        source_of_target,
+                        factor=cfg.outlier_factor,
+                        scale=cfg.refine_scale,
+                        min_matched_fraction=cfg.min_matched_fraction,
+                    )
         timings["refinement"] = time.perf_counter() - t0
         timings["refinement_cpu"] = time.process_time() - c0
         timings["total"] = time.perf_counter() - t_start
@@ -863,7 +866,8 @@ class ShapeMatcher:
         pt = target if isinstance(target, PreparedShape) else self.prepare(target)
         timings = {k: ps.timings.get(k, 0.0) + pt.timings.get(k, 0.0) for k in ps.timings}
         t0, c0 = time.perf_counter(), time.process_time()
-        anchors = self._anchors(ps, pt)
+        with _single_blas_thread():
+            anchors = self._anchors(ps, pt)
         timings["anchors"] = time.perf_counter() - t0
         timings["anchors_cpu"] = time.process_time() - c0
         return ps, pt, anchors, timings, (t_start, c_start)
