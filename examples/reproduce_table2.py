@@ -104,7 +104,9 @@ def main():
     parser.add_argument("--num-samples", type=int, default=200)
     parser.add_argument("--remesh", type=int, default=5000)
     parser.add_argument("--seed", type=int, default=1)
-    parser.add_argument("--threads", type=int, default=2)
+    # one thread: the per-sample work is too small to share, and on the busy 2-core machine a
+    # second torch thread made the correspondence stage 3.0 s instead of 0.06 s
+    parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--quick", action="store_true", help="default and paper presets only")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)

@@ -42,7 +42,13 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--output", "-o", required=True, help="output .npz")
     m.add_argument("--preset", default="default", choices=["default", "paper"])
     m.add_argument("--device", default="cpu")
-    m.add_argument("--threads", type=int, default=None, help="torch threads")
+    m.add_argument(
+        "--threads",
+        type=int,
+        default=1,
+        help="torch threads (default 1: the layers work on a few hundred samples, too small "
+        "to share; on a busy 2-core machine a second thread made that stage 50x slower)",
+    )
     m.add_argument(
         "--ground-truth",
         default=None,

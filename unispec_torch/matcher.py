@@ -36,7 +36,6 @@ computed on each mesh independently.
 from __future__ import annotations
 
 import dataclasses
-import os
 import time
 from dataclasses import dataclass, field
 
@@ -44,6 +43,7 @@ import numpy as np
 import torch
 from scipy.optimize import linear_sum_assignment
 
+from unispec_torch._threads import single_blas_thread
 from unispec_torch.anchors import (
     AnchorResult,
     OrientationFrames,
@@ -54,7 +54,6 @@ from unispec_torch.anchors import (
     orientation_disagreement,
 )
 from unispec_torch.errors import ConfigError, TensorError, UnispecError
-from unispec_torch.functional.embedding import _single_blas_thread
 
 __all__ = [
     "MatcherConfig",
@@ -804,7 +803,7 @@ class ShapeMatcher:
         matches = np.where(hard >= 0, pt.samples[np.maximum(hard, 0)], -1)
         num_outliers = num_reassigned = num_dropped = 0
         # many small BLAS calls: a second (spinning) BLAS thread only costs on 2 busy cores
-        with _single_blas_thread():
+        with single_blas_thread():
             if cfg.refine:
                 matches, cost, source_of_target = refine_matches(
                     dist_s,
@@ -866,7 +865,7 @@ class ShapeMatcher:
         pt = target if isinstance(target, PreparedShape) else self.prepare(target)
         timings = {k: ps.timings.get(k, 0.0) + pt.timings.get(k, 0.0) for k in ps.timings}
         t0, c0 = time.perf_counter(), time.process_time()
-        with _single_blas_thread():
+        with single_blas_thread():
             anchors = self._anchors(ps, pt)
         timings["anchors"] = time.perf_counter() - t0
         timings["anchors_cpu"] = time.process_time() - c0
@@ -929,8 +928,3 @@ def _assign(cost: np.ndarray) -> np.ndarray:
     hard = np.full(cost.shape[0], -1, dtype=np.int64)
     hard[rows] = cols
     return hard
-
-
-def default_num_threads() -> int:
-    """Threads to use on this machine (all cores, as seen by the OS)."""
-    return max(1, os.cpu_count() or 1)

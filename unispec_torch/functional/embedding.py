@@ -9,8 +9,6 @@ dropped and the bottom ``d`` non-trivial ones are kept.
 
 from __future__ import annotations
 
-import contextlib
-import functools
 import warnings
 
 import numpy as np
@@ -19,6 +17,7 @@ import scipy.sparse.linalg
 import torch
 from torch import Tensor
 
+from unispec_torch._threads import single_blas_thread
 from unispec_torch.errors import SolverError, TensorError
 from unispec_torch.functional._validation import (
     check_float,
@@ -49,31 +48,6 @@ LANCZOS_MIN_NODES = 320
 _START_SEED = 0x5EED
 
 
-@functools.cache
-def _blas_controller():
-    """threadpoolctl's view of the loaded BLAS libraries (None without threadpoolctl).
-
-    Built once: limiting through it costs ~0.1 ms per call, against ~1.2 ms for a fresh
-    ``threadpool_limits`` (which re-scans the loaded libraries; mesh/operators.py uses that
-    one, once per mesh, where it does not matter).
-    """
-    try:
-        from threadpoolctl import ThreadpoolController
-    except ImportError:
-        return None
-    return ThreadpoolController()
-
-
-def _single_blas_thread():
-    """One BLAS thread for the small dense solves below: their mat-vecs and panel updates
-    are far too small to share, and on a busy 2-core machine two spinning OpenBLAS threads
-    made the 800-row Lanczos 50x slower in wall time (1.3 s against 24 ms, measured)."""
-    controller = _blas_controller()
-    if controller is None:
-        return contextlib.nullcontext()
-    return controller.limit(limits=1, user_api="blas")
-
-
 def partial_eigh(
     L: np.ndarray, count: int, method: str | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -86,13 +60,13 @@ def partial_eigh(
     matrix-vector products only, so O(N^2) per iteration. Its restarts also recover exactly
     repeated eigenvalues (the start vector has a component in every eigenspace; tested on a
     doubled spectrum). Falls back to ``syevr`` if ARPACK does not converge. Both run with one
-    BLAS thread (:func:`_single_blas_thread`). ``method``
+    BLAS thread (:func:`unispec_torch._threads.single_blas_thread`). ``method``
     None: Lanczos from :data:`LANCZOS_MIN_NODES` rows on, else ``syevr``.
     """
     N = L.shape[0]
     if method is None:
         method = "lanczos" if N >= LANCZOS_MIN_NODES else "evr"
-    with _single_blas_thread():
+    with single_blas_thread():
         if method == "lanczos" and count < N // 2:
             start = np.random.default_rng(_START_SEED).standard_normal(N).astype(L.dtype)
             try:

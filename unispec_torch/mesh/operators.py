@@ -38,6 +38,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as sla
 
 from unispec_torch._checks import check_choice, check_positive_int
+from unispec_torch._threads import single_blas_thread
 from unispec_torch.errors import ConfigError, SolverError
 from unispec_torch.mesh.io import TriMesh, connected_components, largest_component
 
@@ -175,25 +176,8 @@ def _eigenvalues_below(stiffness, mass_matrix, value: float) -> int | None:
     return int((lu.U.diagonal() < 0).sum())
 
 
-def _single_blas_thread():
-    """Context limiting BLAS to one thread (a no-op without ``threadpoolctl``).
-
-    ARPACK's BLAS calls are small, memory-bound matrix-vector products: a second BLAS thread
-    gains little on an idle machine, but on a busy 2-core machine the spinning OpenBLAS
-    threads made 100 eigenpairs of a 5K-vertex mesh 16x more expensive in CPU time (0.5 s
-    -> 8 s) and 18x slower in wall-clock time (measured here).
-    """
-    try:
-        from threadpoolctl import threadpool_limits
-    except ImportError:
-        import contextlib
-
-        return contextlib.nullcontext()
-    return threadpool_limits(limits=1, user_api="blas")
-
-
 def _sparse_eigsh(stiffness, mass, k, sigma, mass_regularization=0.0):
-    with _single_blas_thread():
+    with single_blas_thread():
         return _sparse_eigsh_unlimited(stiffness, mass, k, sigma, mass_regularization)
 
 
@@ -344,7 +328,7 @@ def laplacian_eigenpairs(
     evals = evecs = None
     if precision == "mixed" and k < n - 1:
         try:
-            with _single_blas_thread():
+            with single_blas_thread():
                 mixed = _mixed_precision_eigsh(L, mass, k, scale)
             if mixed is not None:
                 evals, evecs = mixed

@@ -1,0 +1,39 @@
+"""One BLAS thread for the library's own numpy/scipy solves.
+
+Every dense or sparse solve here is either small (matrices of a few hundred rows: their
+mat-vecs and panel updates are too small to share) or memory-bound (ARPACK's
+re-orthogonalisation on a mesh). On a busy 2-core machine, spinning OpenBLAS threads made them
+16-50x slower (measured: 100 eigenpairs of a 5K-vertex mesh 0.5 -> 8 CPU-s; an 800-row
+Lanczos 24 ms -> 1.3 s wall), so they run under :func:`single_blas_thread`. torch's own
+thread count is the caller's business and is left alone.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import functools
+
+
+@functools.cache
+def _blas_controller():
+    # built once: limiting through it costs ~0.1 ms per call, against ~1.2 ms for a fresh
+    # threadpool_limits, which re-scans the loaded libraries
+    try:
+        from threadpoolctl import ThreadpoolController
+    except ImportError:
+        return None
+    return ThreadpoolController()
+
+
+def single_blas_thread():
+    """Context manager limiting BLAS to one thread (a no-op without ``threadpoolctl``).
+
+    Example:
+        >>> import numpy as np
+        >>> with single_blas_thread():
+        ...     _ = np.linalg.eigh(np.eye(3))
+    """
+    controller = _blas_controller()
+    if controller is None:
+        return contextlib.nullcontext()
+    return controller.limit(limits=1, user_api="blas")
