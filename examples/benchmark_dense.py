@@ -244,7 +244,12 @@ def main():
                     f"CPU]",
                     flush=True,
                 )
-                options = {"final_size": args.eigenpairs}
+                # guidance on the levels up to the matcher's basis size, plain ZoomOut above
+                k_matcher, k0 = result.source_operators.evecs.shape[1], 20
+                options = {
+                    "final_size": args.eigenpairs,
+                    "landmark_release": min(1.0, (k_matcher - k0) / (args.eigenpairs - k0)),
+                }
             dense, dense_s, dense_cpu, peak = run_dense(
                 result, args.repeats, options, operators=operators
             )
