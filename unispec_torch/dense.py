@@ -75,6 +75,7 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
+from unispec_torch._checks import check_choice, check_positive_int
 from unispec_torch.errors import ConfigError, TensorError
 from unispec_torch.functional._validation import (
     check_float,
@@ -141,8 +142,7 @@ def _check_indices(x, name: str, upper: int, device, *, allow_unmatched: bool = 
 
 
 def _check_size(value, name: str, upper: int | None = None) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-        raise ConfigError(f"{name} must be a positive integer, got {value!r}")
+    value = check_positive_int(value, name)
     if upper is not None and value > upper:
         raise ConfigError(f"{name} = {value} exceeds the {upper} available")
     return int(value)
@@ -815,8 +815,7 @@ def zoomout(
     if final_size < k0:
         raise ConfigError(f"final_size ({final_size}) is smaller than the initial map ({k0})")
     step = _check_size(step, "step")
-    if coarse_assignment not in _COARSE:
-        raise ConfigError(f"coarse_assignment must be one of {_COARSE}, got {coarse_assignment!r}")
+    check_choice(coarse_assignment, "coarse_assignment", _COARSE)
     device = evecs_s.device
     sub_s = (
         torch.arange(evecs_s.shape[0], device=device)
@@ -1137,8 +1136,7 @@ def dense_correspondence(
     """
     timings: dict[str, float] = {}
     clock = time.perf_counter()
-    if search not in _SEARCHES:
-        raise ConfigError(f"search must be one of {_SEARCHES}, got {search!r}")
+    check_choice(search, "search", _SEARCHES)
     for name, value in (
         ("landmark_weight", landmark_weight),
         ("final_landmark_weight", final_landmark_weight),

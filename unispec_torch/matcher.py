@@ -43,6 +43,7 @@ import numpy as np
 import torch
 from scipy.optimize import linear_sum_assignment
 
+from unispec_torch._checks import check_choice
 from unispec_torch._threads import single_blas_thread
 from unispec_torch.anchors import (
     AnchorResult,
@@ -143,14 +144,9 @@ class MatcherConfig:
             raise ConfigError(f"num_samples must be >= 3, got {self.num_samples}")
         if self.num_eigenpairs < 2:
             raise ConfigError(f"num_eigenpairs must be >= 2, got {self.num_eigenpairs}")
-        if self.sampling not in ("fps", "importance"):
-            raise ConfigError(f"sampling must be 'fps' or 'importance', got {self.sampling!r}")
-        if self.assignment not in ("embedding", "signatures", "slh"):
-            raise ConfigError(
-                f"assignment must be 'embedding', 'signatures' or 'slh', got {self.assignment!r}"
-            )
-        if self.dtype not in ("float32", "float64"):
-            raise ConfigError(f"dtype must be 'float32' or 'float64', got {self.dtype!r}")
+        check_choice(self.sampling, "sampling", ("fps", "importance"))
+        check_choice(self.assignment, "assignment", ("embedding", "signatures", "slh"))
+        check_choice(self.dtype, "dtype", ("float32", "float64"))
         if not 0.0 <= self.min_matched_fraction <= 1.0:
             raise ConfigError(
                 f"min_matched_fraction must be in [0, 1], got {self.min_matched_fraction}"

@@ -29,6 +29,7 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
+from unispec_torch._checks import check_choice, check_positive_int
 from unispec_torch.baselines._common import (
     check_distances,
     check_pair,
@@ -183,8 +184,7 @@ def geodesic_affinity_embedding(
         >>> emb.shape, bool((evals[:, :-1] >= evals[:, 1:]).all())
         (torch.Size([1, 50, 4]), True)
     """
-    if not isinstance(k, int) or k < 1:
-        raise ConfigError(f"embedding dimension k must be a positive int, got {k!r}")
+    check_positive_int(k, "embedding dimension k")
     mask = check_distances("distances", distances, mask, min_valid=k + 1)
     if not sigma_scale > 0:
         raise ConfigError(f"sigma_scale must be > 0, got {sigma_scale!r}")
@@ -274,10 +274,9 @@ def _check_embeddings(embedding_s, embedding_t, mask_s, mask_t) -> tuple[Tensor,
 
 def _candidate_costs(embedding_s, embedding_t, mask_s, mask_t, transforms, chunk_size, backend):
     """:func:`chamfer_alignment_costs` after validation (``transforms`` None = default set)."""
-    if chunk_size is not None and chunk_size < 1:
-        raise ConfigError(f"chunk_size must be >= 1, got {chunk_size}")
-    if backend not in ("auto", "eager", "compiled"):
-        raise ConfigError(f"backend must be 'auto', 'eager' or 'compiled', got {backend!r}")
+    if chunk_size is not None:
+        check_positive_int(chunk_size, "chunk_size")
+    check_choice(backend, "backend", ("auto", "eager", "compiled"))
     default_set = transforms is None
     if default_set:
         transforms = _cached_candidates(

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor, nn
 
+from unispec_torch._checks import check_positive_int
 from unispec_torch.baselines._common import check_distances, check_pair, check_points
 from unispec_torch.errors import ConfigError, TensorError
 from unispec_torch.functional import embedding_cost, hard_assignment
@@ -106,10 +107,8 @@ def laplacian_eigenmap(
         >>> emb.shape, int(trivial)
         (torch.Size([1, 30, 2]), 1)
     """
-    if not isinstance(k, int) or k < 1:
-        raise ConfigError(f"embedding dimension k must be a positive int, got {k!r}")
-    if not isinstance(num_neighbors, int) or num_neighbors < 1:
-        raise ConfigError(f"num_neighbors must be a positive int, got {num_neighbors!r}")
+    check_positive_int(k, "embedding dimension k")
+    check_positive_int(num_neighbors, "num_neighbors")
     mask = check_distances("distances", distances, mask, min_valid=max(k, num_neighbors) + 2)
     batch, n, _ = distances.shape
     dtype = distances.dtype
@@ -295,8 +294,7 @@ def em_orthogonal_alignment(
         raise TensorError(f"x and y have different dimensions: {k} vs {y.shape[-1]}")
     if not 0.0 <= outlier_weight < 1.0:
         raise ConfigError(f"outlier_weight must be in [0, 1), got {outlier_weight!r}")
-    if not isinstance(num_iter, int) or num_iter < 1:
-        raise ConfigError(f"num_iter must be a positive int, got {num_iter!r}")
+    check_positive_int(num_iter, "num_iter")
     dtype = x.dtype
     if rotation is None:
         rotation = torch.eye(k, dtype=dtype, device=x.device).expand(batch, k, k)

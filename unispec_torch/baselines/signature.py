@@ -16,8 +16,8 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor, nn
 
+from unispec_torch._checks import check_choice
 from unispec_torch.baselines._common import check_pair, check_points
-from unispec_torch.errors import ConfigError
 from unispec_torch.functional import (
     embedding_cost,
     gaussian_affinity,
@@ -45,11 +45,10 @@ class SignatureMatchResult:
 def _match(cost: Tensor, mask_s: Tensor, mask_t: Tensor, method: str) -> Tensor:
     if method == "assignment":
         return hard_assignment(cost, mask_s=mask_s, mask_t=mask_t)[1]
-    if method == "nearest":
-        filled = cost.masked_fill(~pair_mask(mask_s, mask_t), float("inf"))
-        index = filled.argmin(-1)
-        return torch.where(mask_s, index, torch.full_like(index, -1))
-    raise ConfigError(f"method must be one of {_METHODS}, got {method!r}")
+    # "nearest" (the callers checked the method)
+    filled = cost.masked_fill(~pair_mask(mask_s, mask_t), float("inf"))
+    index = filled.argmin(-1)
+    return torch.where(mask_s, index, torch.full_like(index, -1))
 
 
 def hks_matching(
@@ -81,8 +80,7 @@ def hks_matching(
         >>> bool((perm[res.index[0]] == torch.arange(20)).all())
         True
     """
-    if method not in _METHODS:
-        raise ConfigError(f"method must be one of {_METHODS}, got {method!r}")
+    check_choice(method, "method", _METHODS)
     mask_s = check_points("hks_s", hks_s, mask_s)
     mask_t = check_points("hks_t", hks_t, mask_t)
     check_pair(hks_s, hks_t, ("hks_s", "hks_t"))
@@ -140,8 +138,7 @@ class HKSMatching(nn.Module):
 
     def __init__(self, method: str = "assignment") -> None:
         super().__init__()
-        if method not in _METHODS:
-            raise ConfigError(f"method must be one of {_METHODS}, got {method!r}")
+        check_choice(method, "method", _METHODS)
         self.method = method
 
     def forward(self, hks_s, hks_t, *, mask_s=None, mask_t=None) -> SignatureMatchResult:
