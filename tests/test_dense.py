@@ -43,6 +43,11 @@ def _permuted_target(mesh, ops, perm):
     return ops["evals"], ops["evecs"][perm], ops["mass"][perm], faces_t, inverse
 
 
+def _pair_bases(ops, evals_t, evecs_t, mass_t):
+    """The six spectral arguments of the dense functions: the source's, then the target's."""
+    return ops["evals"], ops["evecs"], ops["mass"], evals_t, evecs_t, mass_t
+
+
 def test_nearest_neighbor_chunked_equals_unchunked_on_mesh(synthetic):
     _, ops, perm = synthetic
     query = ops["evecs"][:, 1:12] + 1e-3 * torch.randn(
@@ -87,12 +92,7 @@ def test_exact_recovery_of_a_vertex_permutation(synthetic):
     landmarks = torch.randperm(n, generator=torch.Generator().manual_seed(1))[:120]
     for search in ("exact", "cells"):
         result = dense_correspondence(
-            ops["evals"],
-            ops["evecs"],
-            ops["mass"],
-            evals_t,
-            evecs_t,
-            mass_t,
+            *_pair_bases(ops, evals_t, evecs_t, mass_t),
             landmarks,
             inverse[landmarks],
             faces_t=faces_t,
@@ -120,12 +120,7 @@ def test_recovery_with_noisy_and_wrong_matches(synthetic):
     wrong = torch.arange(0, 150, 10)
     matches[wrong] = torch.randint(0, n, (len(wrong),), generator=gen)
     result = dense_correspondence(
-        ops["evals"],
-        ops["evecs"],
-        ops["mass"],
-        evals_t,
-        evecs_t,
-        mass_t,
+        *_pair_bases(ops, evals_t, evecs_t, mass_t),
         landmarks,
         matches,
         faces_t=faces_t,
@@ -151,12 +146,7 @@ def test_module_equals_functional_and_scale_invariance(synthetic):
     landmarks = torch.arange(0, mesh.num_vertices, 9)
     module = DenseCorrespondence(final_size=30, num_subset=400, bijective=False)
     a = module(
-        ops["evals"],
-        ops["evecs"],
-        ops["mass"],
-        evals_t,
-        evecs_t,
-        mass_t,
+        *_pair_bases(ops, evals_t, evecs_t, mass_t),
         landmarks,
         inverse[landmarks],
     )
@@ -437,12 +427,7 @@ def test_real_camel_permuted_copy(shared_data):
     evals_t, evecs_t, mass_t, faces_t, inverse = _permuted_target(mesh, ops, perm)
     landmarks = torch.randperm(n, generator=torch.Generator().manual_seed(6))[:200]
     result = dense_correspondence(
-        ops["evals"],
-        ops["evecs"],
-        ops["mass"],
-        evals_t,
-        evecs_t,
-        mass_t,
+        *_pair_bases(ops, evals_t, evecs_t, mass_t),
         landmarks,
         inverse[landmarks],
         faces_t=faces_t,
