@@ -168,6 +168,20 @@ def evaluate_dense(point_map, gt, sym_t, solver, diameter, sqrt_area, subset, se
     return out
 
 
+def print_dense_row(label, dense_map, reference_avg, sparse_cols, cost, evaluation, tail=""):
+    """One table row: the dense map's errors (``evaluate_dense(point_map, *evaluation)``),
+    its ratio to ``reference_avg`` and ``cost`` = (wall s, CPU s, peak bytes)."""
+    d = evaluate_dense(dense_map.point_map.numpy(), *evaluation)
+    seconds, cpu, peak_bytes = cost
+    print(
+        f"  {label:16s} {sparse_cols}   | {d['mean']:.4f}/{d['max']:.4f}         "
+        f"{d['mean_area']:.4f}/{d['max_area']:.4f}  {d['auc']:.3f} {d['flip']:.3f}   "
+        f"{d['mean'] / reference_avg:.2f}        {d['evaluated']:6d}  {seconds:6.2f} "
+        f"{cpu:6.2f}  {peak_bytes / 2**20:7.0f}{tail}",
+        flush=True,
+    )
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--pairs", nargs="*", default=list(PAIRS))
@@ -253,41 +267,22 @@ def main():
             dense, dense_s, dense_cpu, peak = run_dense(
                 result, args.repeats, options, operators=operators
             )
-            pm = dense.point_map.numpy()
             subset = None if target.num_vertices <= 10_000 else args.eval_subset
-            d = evaluate_dense(
-                pm, gt, sym_t, solver, diameter, float(np.sqrt(target.area)), subset, args.seed
+            evaluation = (
+                gt, sym_t, solver, diameter, float(np.sqrt(target.area)), subset, args.seed
             )
-            print(
-                f"  {label:16s} {sparse['D_avg']:.4f}/{sparse['D_max']:.4f} "
-                f"{sparse['flip_rate']:5.3f}   | {d['mean']:.4f}/{d['max']:.4f}         "
-                f"{d['mean_area']:.4f}/{d['max_area']:.4f}  {d['auc']:.3f} {d['flip']:.3f}   "
-                f"{d['mean'] / sparse['D_avg']:.2f}        {d['evaluated']:6d}  {dense_s:6.2f} "
-                f"{dense_cpu:6.2f}  "
-                f"{peak / 2**20:7.0f}  {match_s:6.1f}",
-                flush=True,
+            print_dense_row(
+                label, dense, sparse["D_avg"],
+                f"{sparse['D_avg']:.4f}/{sparse['D_max']:.4f} {sparse['flip_rate']:5.3f}",
+                (dense_s, dense_cpu, peak), evaluation, f"  {match_s:6.1f}",
             )
             if args.baseline:
                 base, base_s, base_cpu, base_peak = run_dense(
                     result, 1, {**options, "landmark_weight": 0.0}, operators=operators
                 )
-                b = evaluate_dense(
-                    base.point_map.numpy(),
-                    gt,
-                    sym_t,
-                    solver,
-                    diameter,
-                    float(np.sqrt(target.area)),
-                    subset,
-                    args.seed,
-                )
-                print(
-                    f"  {'  plain':16s} {sparse['D_avg']:.4f}/  -    -       | {b['mean']:.4f}/"
-                    f"{b['max']:.4f}         {b['mean_area']:.4f}/{b['max_area']:.4f}  "
-                    f"{b['auc']:.3f} {b['flip']:.3f}   {b['mean'] / sparse['D_avg']:.2f}        "
-                    f"{b['evaluated']:6d}  {base_s:6.2f} {base_cpu:6.2f}  "
-                    f"{base_peak / 2**20:7.0f}",
-                    flush=True,
+                print_dense_row(
+                    "  plain", base, sparse["D_avg"], f"{sparse['D_avg']:.4f}/  -    -    ",
+                    (base_s, base_cpu, base_peak), evaluation,
                 )
             if args.simulated > 0:
                 # the dense step from sparse matches of a set quality (the matcher's own are
@@ -298,22 +293,9 @@ def main():
                 sim, sim_s, sim_cpu, sim_peak = run_dense(
                     result, 1, options, fake, operators=operators
                 )
-                e = evaluate_dense(
-                    sim.point_map.numpy(),
-                    gt,
-                    sym_t,
-                    solver,
-                    diameter,
-                    float(np.sqrt(target.area)),
-                    subset,
-                    args.seed,
-                )
-                print(
-                    f"  {'  simulated':16s} {fake_avg:.4f}/  -    -       | {e['mean']:.4f}/"
-                    f"{e['max']:.4f}         {e['mean_area']:.4f}/{e['max_area']:.4f}  "
-                    f"{e['auc']:.3f} {e['flip']:.3f}   {e['mean'] / fake_avg:.2f}        "
-                    f"{e['evaluated']:6d}  {sim_s:6.2f} {sim_cpu:6.2f}  {sim_peak / 2**20:7.0f}",
-                    flush=True,
+                print_dense_row(
+                    "  simulated", sim, fake_avg, f"{fake_avg:.4f}/  -    -    ",
+                    (sim_s, sim_cpu, sim_peak), evaluation,
                 )
             stages = ", ".join(f"{k} {v:.2f}" for k, v in dense.timings.items())
             print(f"    [dense stages (s), last run: {stages}]")
