@@ -251,27 +251,11 @@ def test_landmark_guidance_rescues_a_wrong_initial_map(synthetic):
     assert guided > 0.95
     with pytest.raises(ConfigError, match="evals"):
         zoomout(evecs, evecs_t, C0, final_size=30, landmarks=(landmarks, landmarks))
+    guided = dict(final_size=30, evals_s=evals, evals_t=evals, landmarks=(landmarks, landmarks))
     with pytest.raises(ConfigError, match="landmark_release"):
-        zoomout(
-            evecs,
-            evecs_t,
-            C0,
-            final_size=30,
-            evals_s=evals,
-            evals_t=evals,
-            landmarks=(landmarks, landmarks),
-            landmark_release=0.0,
-        )
+        zoomout(evecs, evecs_t, C0, **guided, landmark_release=0.0)
     with pytest.raises(TensorError, match="landmarks"):
-        zoomout(
-            evecs,
-            evecs_t,
-            C0,
-            final_size=30,
-            evals_s=evals,
-            evals_t=evals,
-            landmarks=(landmarks, landmarks[:3]),
-        )
+        zoomout(evecs, evecs_t, C0, **{**guided, "landmarks": (landmarks, landmarks[:3])})
 
 
 def test_pointwise_functional_map_of_identity_is_identity(synthetic):
