@@ -155,3 +155,30 @@ def test_slh_padding_never_changes_a_result():
         torch.testing.assert_close(
             out[b, : m.shape[0], : m.shape[1]], F.slh_orthogonalize(m[None])[0]
         )
+
+
+def test_singular_threshold_follows_the_dtype():
+    """float32 round-off directions are dropped, so float32 agrees with float64 at the same
+    threshold, and float64 keeps its 1e-10."""
+    from unispec_torch.functional import default_singular_rtol
+
+    assert default_singular_rtol(torch.float64) == 1e-10
+    assert default_singular_rtol(torch.float32) == pytest.approx(100 * 2.0**-23)
+    # a Gaussian affinity of smooth 1-D signatures: singular values fall to 1e-14 and below
+    x = torch.linspace(0, 1, 60, dtype=torch.float64)[:, None]
+    y = torch.linspace(0.01, 1.01, 60, dtype=torch.float64)[:, None]
+    affinity = torch.exp(-torch.cdist(x, y) ** 2 / (2 * 0.15**2))[None]
+    s = torch.linalg.svdvals(affinity[0])
+    assert (s < 1e-4 * s[0]).sum() > 10  # the case the threshold is for
+    r64 = F.slh_orthogonalize(affinity, rtol=default_singular_rtol(torch.float32))
+    r32 = F.slh_orthogonalize(affinity.float())
+    assert (r32.double() - r64).abs().max() < 5e-3
+    assert torch.equal(r32[0].argmax(1), r64[0].argmax(1))
+    # the old fixed 1e-10 in float32 let round-off directions in with full weight
+    old32 = F.slh_orthogonalize(affinity.float(), rtol=1e-10)
+    old64 = F.slh_orthogonalize(affinity)
+    assert (old32.double() - old64).abs().max() > 0.1
+    # float64 default unchanged
+    torch.testing.assert_close(
+        F.slh_orthogonalize(affinity), F.slh_orthogonalize(affinity, rtol=1e-10)
+    )

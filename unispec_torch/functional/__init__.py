@@ -8,6 +8,7 @@ Conventions: batch first; per-sample tensors ``[B, n, C]`` with bool masks ``[B,
 
 from unispec_torch.functional.affinity import (
     balance,
+    default_singular_rtol,
     gaussian_affinity,
     median_nn_bandwidth,
     polar_factor,
@@ -43,6 +44,7 @@ __all__ = [
     "heat_kernel_signature",
     "hks_times",
     "median_nn_bandwidth",
+    "default_singular_rtol",
     "polar_factor",
     "signature_block_scale",
     "sinkhorn",

@@ -258,14 +258,27 @@ class _PolarFactor(torch.autograd.Function):
         return dx, None
 
 
-def polar_factor(x: Tensor, *, rtol: float = 1e-10) -> Tensor:
+def default_singular_rtol(dtype: torch.dtype) -> float:
+    """``max(1e-10, 100 eps)``: 1e-10 in float64, 1.2e-5 in float32.
+
+    Below about ``100 eps · s_max`` the singular directions of a float32 affinity are
+    round-off, yet the polar factor would give them full weight. Measured on cat0 -> cat1 and
+    michael1 -> michael2 (200 samples): with a fixed 1e-10, the float32 hard matches of the
+    bare unified step agreed with float64 on 95-96% of the samples; with this threshold on 100%,
+    with the same errors (D_avg 0.039 / 0.049 against 0.040 / 0.047 in float64).
+    """
+    return max(1e-10, 100.0 * torch.finfo(dtype).eps)
+
+
+def polar_factor(x: Tensor, *, rtol: float | None = None) -> Tensor:
     """Orthogonal polar factor ``U V^T`` of a batch of matrices ``[B, n, m]`` (n != m allowed).
 
     Singular values at or below ``rtol * s_max`` are treated as 0 (their directions are left
-    out), so a rank-deficient matrix gives a partial isometry. Custom backward: exact and
-    finite for repeated singular values (only ``1 / (s_i + s_j)`` appears). No validation.
+    out), so a rank-deficient matrix gives a partial isometry; ``rtol=None`` takes
+    :func:`default_singular_rtol` of ``x``'s dtype. Custom backward: exact and finite for
+    repeated singular values (only ``1 / (s_i + s_j)`` appears). No validation.
     """
-    return _PolarFactor.apply(x, rtol)
+    return _PolarFactor.apply(x, default_singular_rtol(x.dtype) if rtol is None else rtol)
 
 
 def slh_orthogonalize(
@@ -274,7 +287,7 @@ def slh_orthogonalize(
     mask_x: Tensor | None = None,
     mask_y: Tensor | None = None,
     clip: bool = True,
-    rtol: float = 1e-10,
+    rtol: float | None = None,
 ) -> Tensor:
     """Scott & Longuet-Higgins orthogonalisation: ``R = max(U V^T, 0)`` of ``R~ = U S V^T``.
 
@@ -289,7 +302,8 @@ def slh_orthogonalize(
         affinity: ``[B, n, m]`` ``R~`` (>= 0, e.g. :func:`gaussian_affinity`).
         mask_x: bool ``[B, n]``; mask_y: bool ``[B, m]``.
         clip: set negative entries to 0 (the paper's ``max(R*, 0)``).
-        rtol: relative singular-value threshold.
+        rtol: relative singular-value threshold; ``None``: :func:`default_singular_rtol`
+            (1e-10 in float64, 1.2e-5 in float32, where smaller ones are round-off).
 
     Returns:
         ``[B, n, m]``; 0 on padded rows/columns. An all-zero ``R~`` gives all zeros.

@@ -27,7 +27,7 @@ class ScottLonguetHigginsAffinity(nn.Module):
         *,
         orthogonalize: bool = True,
         clip: bool = True,
-        rtol: float = 1e-10,
+        rtol: float | None = None,
     ):
         super().__init__()
         self.sigma = sigma
