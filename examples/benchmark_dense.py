@@ -44,9 +44,9 @@ import argparse
 import os
 import sys
 
-os.environ.setdefault("OMP_NUM_THREADS", "1")
-os.environ.setdefault("MKL_NUM_THREADS", "1")
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+from _threads import set_thread_variables  # noqa: E402  (before numpy)
+
+set_thread_variables()
 
 import resource  # noqa: E402
 import statistics  # noqa: E402

@@ -38,6 +38,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+from _threads import thread_environment
+
 REPO = Path(__file__).resolve().parents[1]
 DEFAULT_MESHES = [
     "camel_gallop/camel-gallop-01.off",
@@ -138,9 +140,7 @@ def _worker(path: str, runs: int, k: int, samples: int, threads: int) -> dict:
 
 
 def _run_subprocess(path: Path, args) -> dict:
-    env = dict(os.environ)
-    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
-        env[var] = str(args.threads)
+    env = thread_environment(args.threads)
     command = [
         sys.executable,
         __file__,

@@ -16,8 +16,9 @@ counts waiting for a core). "forward" includes the exact assignment (scipy, CPU)
 from __future__ import annotations
 
 import argparse
-import os
 import sys
+
+from _threads import set_thread_variables
 
 
 def _parse() -> argparse.Namespace:
@@ -32,9 +33,7 @@ def _parse() -> argparse.Namespace:
 
 
 ARGS = _parse()
-# thread counts must be set before numpy / torch load their BLAS
-for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
-    os.environ[var] = str(ARGS.threads)
+set_thread_variables(ARGS.threads)  # before numpy / torch load their BLAS
 
 import statistics  # noqa: E402
 import time  # noqa: E402

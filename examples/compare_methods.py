@@ -33,8 +33,9 @@ same with the target remeshed to about 5K vertices and vertex-shuffled
 from __future__ import annotations
 
 import argparse
-import os
 import sys
+
+from _threads import set_thread_variables
 
 #: Row groups selectable with ``--methods``.
 METHODS = ("unified", "slh", "hks", "jain-zhang", "mateus", "pyfm")
@@ -85,8 +86,7 @@ def _parse() -> argparse.Namespace:
 
 
 ARGS = _parse()
-for _var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
-    os.environ[_var] = str(ARGS.threads)
+set_thread_variables(ARGS.threads)
 
 import time  # noqa: E402
 import warnings  # noqa: E402

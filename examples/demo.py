@@ -11,9 +11,10 @@ the same colour) and ``DIR/matches_curves.png`` (cumulative error curves).
 from __future__ import annotations
 
 import argparse
-import os
 
-os.environ.setdefault("OMP_NUM_THREADS", "1")  # before numpy: no oversubscription
+from _threads import set_thread_variables  # noqa: E402  (before numpy)
+
+set_thread_variables()
 
 from pathlib import Path  # noqa: E402
 

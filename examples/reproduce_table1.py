@@ -38,6 +38,8 @@ import argparse
 import os
 import sys
 
+from _threads import set_thread_variables
+
 
 def _parse() -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -71,8 +73,7 @@ def _parse() -> argparse.Namespace:
 
 
 ARGS = _parse()
-for _var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
-    os.environ[_var] = str(ARGS.threads)
+set_thread_variables(ARGS.threads)
 
 import time  # noqa: E402
 import warnings  # noqa: E402

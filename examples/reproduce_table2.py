@@ -19,17 +19,16 @@ one (wall and CPU seconds); the other rows reuse that run's per-mesh preprocessi
 
 Usage::
 
-    OMP_NUM_THREADS=2 python examples/reproduce_table2.py [--pair S.off T.off] [--quick]
+    python examples/reproduce_table2.py [--pair S.off T.off] [--quick]
 """
 
 from __future__ import annotations
 
 import argparse
-import os
 
-os.environ.setdefault("OMP_NUM_THREADS", "2")
-os.environ.setdefault("MKL_NUM_THREADS", "2")
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "2")
+from _threads import set_thread_variables  # noqa: E402  (before numpy)
+
+set_thread_variables()
 
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402

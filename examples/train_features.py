@@ -41,9 +41,9 @@ import warnings
 
 # one thread by default: these batches are small, and on a shared 2-core machine two threads
 # per process made each step 10-20x slower (OpenMP threads waiting for each other)
-os.environ.setdefault("OMP_NUM_THREADS", "1")
-os.environ.setdefault("MKL_NUM_THREADS", "1")
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+from _threads import set_thread_variables  # noqa: E402  (before numpy)
+
+set_thread_variables()
 
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
