@@ -344,7 +344,10 @@ def main() -> int:
     )
 
     def verdict(pairs):
-        bad = [f"n={n}: {r:.2f}x" for n, r in pairs if not r < 1]
+        measured = [(n, r) for n, r in pairs if np.isfinite(r)]
+        if not measured:
+            return "not measured (run with k = 4 in --ks)"
+        bad = [f"n={n}: {r:.2f}x" for n, r in measured if not r < 1]
         return "met" if not bad else "NOT met (" + ", ".join(bad) + ")"
 
     print(f"target: every cell >= 10x faster than the paper: {'met' if ok_bf else 'NOT met'}")
