@@ -10,6 +10,7 @@ from unispec_torch.transforms import SamplePoints
 
 def test_check_choice_names_the_alternatives():
     check_choice("b", "mode", ("a", "b"))
+    check_choice(np.str_("b"), "mode", ("a", "b"))  # a str subclass, e.g. read from an npz
     with pytest.raises(ConfigError, match=r"^mode must be 'a', 'b' or 'c', got 'd'$"):
         check_choice("d", "mode", ("a", "b", "c"))
     with pytest.raises(ConfigError, match="got 1"):

@@ -28,8 +28,8 @@ def check_choice(value, name: str, choices: Sequence) -> None:
         ...
         unispec_torch.errors.ConfigError: method must be 'robust' or 'cotan', got 'fem'
     """
-    try:  # same type too: 1 is not True, an array is not an option name
-        if any(type(value) is type(c) and value == c for c in choices):
+    try:  # of the option's type too: 1 is not True, an array is not an option name
+        if any(isinstance(value, type(c)) and value == c for c in choices):
             return
     except (TypeError, ValueError):
         pass
