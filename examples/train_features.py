@@ -307,16 +307,20 @@ def main() -> None:
         f"validation, plain HKS: D_avg {base_val['D_avg']:.4f}  AUC {base_val['auc']:.3f}  "
         f"AUC(sym) {base_val['auc_sym']:.3f}  flips {base_val['flip_rate']:.2f}"
     )
+
+    def record(epoch: int, train_loss: float, rows: dict) -> None:
+        for key, value in (
+            ("epoch", epoch),
+            ("train_loss", train_loss),
+            ("val_D_avg", rows["D_avg"]),
+            ("val_auc", rows["auc"]),
+            ("val_flip", rows["flip_rate"]),
+            ("val_auc_sym", rows["auc_sym"]),
+        ):
+            history[key].append(value)
+
     rows = mean_row(evaluate(learned_eval, val, args.batch_size))
-    for key, value in (
-        ("epoch", 0),
-        ("train_loss", float("nan")),
-        ("val_D_avg", rows["D_avg"]),
-        ("val_auc", rows["auc"]),
-        ("val_flip", rows["flip_rate"]),
-        ("val_auc_sym", rows["auc_sym"]),
-    ):
-        history[key].append(value)
+    record(0, float("nan"), rows)
     print(
         f"epoch   0  (untrained)         val D_avg {rows['D_avg']:.4f}  AUC {rows['auc']:.3f}  "
         f"AUC(sym) {rows['auc_sym']:.3f}  flips {rows['flip_rate']:.2f}"
@@ -343,15 +347,7 @@ def main() -> None:
             losses.append(loss.item())
             history["step_loss"].append(loss.item())
         rows = mean_row(evaluate(learned_eval, val, args.batch_size))
-        for key, value in (
-            ("epoch", epoch + 1),
-            ("train_loss", float(np.mean(losses))),
-            ("val_D_avg", rows["D_avg"]),
-            ("val_auc", rows["auc"]),
-            ("val_flip", rows["flip_rate"]),
-            ("val_auc_sym", rows["auc_sym"]),
-        ):
-            history[key].append(value)
+        record(epoch + 1, float(np.mean(losses)), rows)
         print(
             f"epoch {epoch + 1:3d}  train loss {np.mean(losses):.4f}  val D_avg "
             f"{rows['D_avg']:.4f}  AUC {rows['auc']:.3f}  AUC(sym) {rows['auc_sym']:.3f}  "
