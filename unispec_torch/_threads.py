@@ -5,13 +5,15 @@ mat-vecs and panel updates are too small to share) or memory-bound (ARPACK's
 re-orthogonalisation on a mesh). On a busy 2-core machine, spinning OpenBLAS threads made them
 16-50x slower (measured: 100 eigenpairs of a 5K-vertex mesh 0.5 -> 8 CPU-s; an 800-row
 Lanczos 24 ms -> 1.3 s wall), so they run under :func:`single_blas_thread`. torch's own
-thread count is the caller's business and is left alone.
+thread count is the caller's business: :func:`torch_threads` sets it for a block when asked.
 """
 
 from __future__ import annotations
 
 import contextlib
 import functools
+
+import torch
 
 
 @functools.cache
@@ -37,3 +39,25 @@ def single_blas_thread():
     if controller is None:
         return contextlib.nullcontext()
     return controller.limit(limits=1, user_api="blas")
+
+
+@contextlib.contextmanager
+def torch_threads(count: int | None):
+    """torch intra-op threads = ``count`` inside the block (``None`` or 0: unchanged), restored
+    after it.
+
+    Example:
+        >>> before = torch.get_num_threads()
+        >>> with torch_threads(1):
+        ...     torch.get_num_threads()
+        1
+        >>> torch.get_num_threads() == before
+        True
+    """
+    saved = torch.get_num_threads()
+    if count:
+        torch.set_num_threads(int(count))
+    try:
+        yield
+    finally:
+        torch.set_num_threads(saved)

@@ -44,7 +44,7 @@ import torch
 from scipy.optimize import linear_sum_assignment
 
 from unispec_torch._checks import check_choice
-from unispec_torch._threads import single_blas_thread
+from unispec_torch._threads import single_blas_thread, torch_threads
 from unispec_torch.anchors import (
     AnchorResult,
     OrientationFrames,
@@ -516,19 +516,6 @@ def _as_mesh(source):
     return load_mesh(source)
 
 
-class _Threads:
-    def __init__(self, count):
-        self.count = count
-
-    def __enter__(self):
-        self.saved = torch.get_num_threads()
-        if self.count:
-            torch.set_num_threads(int(self.count))
-
-    def __exit__(self, *exc):
-        torch.set_num_threads(self.saved)
-
-
 class ShapeMatcher:
     """Sparse shape correspondence with the unified spectral embedding.
 
@@ -881,7 +868,7 @@ class ShapeMatcher:
         Raises:
             MeshFileError, MeshError, SamplingError, ConfigError: bad inputs.
         """
-        with _Threads(self.config.num_threads):
+        with torch_threads(self.config.num_threads):
             ps, pt, anchors, timings, t_start = self._prepare_pair(source, target)
             t0, c0 = time.perf_counter(), time.process_time()
             ((soft, hard),) = self._correspond(
@@ -901,7 +888,7 @@ class ShapeMatcher:
         pairs = list(pairs)
         if not pairs:
             raise ConfigError("match_batch needs at least one (source, target) pair")
-        with _Threads(self.config.num_threads):
+        with torch_threads(self.config.num_threads):
             prepared = [self._prepare_pair(s, t) for s, t in pairs]
             t0 = time.perf_counter()
             outputs = self._correspond(
