@@ -182,3 +182,29 @@ def test_singular_threshold_follows_the_dtype():
     torch.testing.assert_close(
         F.slh_orthogonalize(affinity), F.slh_orthogonalize(affinity, rtol=1e-10)
     )
+
+
+@pytest.mark.slow
+def test_singular_threshold_makes_float32_agree_on_camel(shared_data):
+    """Real samples (camel frames 01 / 02, HKS + geodesic field): float32 SLH with the dtype's
+    threshold gives the float64 result at that threshold; the fixed 1e-10 did not."""
+    from tests.functional.test_correspondence import _shape_tensors
+    from unispec_torch.mesh import farthest_point_sampling, load_mesh
+
+    shapes = []
+    for frame in ("01", "02"):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # the camel's known repairs
+            mesh = load_mesh(shared_data / "camel_gallop" / f"camel-gallop-{frame}.off")
+        samples, _ = farthest_point_sampling(mesh, 200)
+        shapes.append(_shape_tensors(mesh, samples, np.arange(4)))
+    (hs, ys, _), (ht, yt, _) = shapes
+    fs, ft = F.combine_signature_pair(hs, ys, ht, yt, 1.0)
+    affinity = F.gaussian_affinity(fs, ft, F.median_nn_bandwidth(fs, ft))
+    rtol32 = F.default_singular_rtol(torch.float32)
+    r64 = F.slh_orthogonalize(affinity, rtol=rtol32)
+    r32 = F.slh_orthogonalize(affinity.float())
+    old32 = F.slh_orthogonalize(affinity.float(), rtol=1e-10)
+    same = (r32[0].argmax(1) == r64[0].argmax(1)).double().mean()
+    old_same = (old32[0].argmax(1) == F.slh_orthogonalize(affinity)[0].argmax(1)).double().mean()
+    assert same >= 0.99 and same >= old_same  # measured: 1.000 against 0.995
