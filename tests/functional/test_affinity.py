@@ -164,6 +164,8 @@ def test_singular_threshold_follows_the_dtype():
 
     assert default_singular_rtol(torch.float64) == 1e-10
     assert default_singular_rtol(torch.float32) == pytest.approx(100 * 2.0**-23)
+    with pytest.raises(TensorError, match="floating dtype"):
+        default_singular_rtol(torch.int64)
     # a Gaussian affinity of smooth 1-D signatures: singular values fall to 1e-14 and below
     x = torch.linspace(0, 1, 60, dtype=torch.float64)[:, None]
     y = torch.linspace(0.01, 1.01, 60, dtype=torch.float64)[:, None]

@@ -267,6 +267,8 @@ def default_singular_rtol(dtype: torch.dtype) -> float:
     bare unified step agreed with float64 on 95-96% of the samples; with this threshold on 100%,
     with the same errors (D_avg 0.039 / 0.049 against 0.040 / 0.047 in float64).
     """
+    if not dtype.is_floating_point:
+        raise TensorError(f"default_singular_rtol needs a floating dtype, got {dtype}")
     return max(1e-10, 100.0 * torch.finfo(dtype).eps)
 
 
