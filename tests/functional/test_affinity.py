@@ -160,6 +160,7 @@ def test_slh_padding_never_changes_a_result():
 def test_singular_threshold_follows_the_dtype():
     """float32 round-off directions are dropped, so float32 agrees with float64 at the same
     threshold, and float64 keeps its 1e-10."""
+    from unispec_torch.errors import TensorError
     from unispec_torch.functional import default_singular_rtol
 
     assert default_singular_rtol(torch.float64) == 1e-10
