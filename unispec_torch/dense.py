@@ -100,6 +100,7 @@ __all__ = [
     "dense_correspondence",
     "dense_from_match",
     "soft_to_landmarks",
+    "spectral_transfer",
     "dense_geodesic_errors",
 ]
 
@@ -1297,6 +1298,101 @@ def dense_correspondence(
         )
         timings["precise"] = time.perf_counter() - clock
     return result
+
+
+def spectral_transfer(
+    evals_s: Tensor,
+    evecs_s: Tensor,
+    mass_s: Tensor,
+    evals_t: Tensor,
+    evecs_t: Tensor,
+    mass_t: Tensor,
+    source_indices: Tensor,
+    target_indices: Tensor,
+    source_queries: Tensor,
+    target_queries: Tensor,
+    *,
+    size: int = 50,
+    initial_size: int = 20,
+    step: int = 5,
+    num_subset: int = 1000,
+    landmark_weight: float = 0.5,
+    seed: int = 0,
+) -> tuple[Tensor, Tensor]:
+    """Carry a few vertices across through a low-frequency map fitted to sparse matches.
+
+    A cheap relative of :func:`dense_correspondence` for the sparse matcher: the matches
+    give a landmark functional map of size ``initial_size``
+    (:func:`landmark_functional_map`), bijective ZoomOut guided by the same landmarks grows
+    it to ``size`` on ``num_subset`` area-sampled vertices per shape (:func:`zoomout`), and
+    only the query vertices are mapped, each way, by exact nearest neighbours:
+    ``forward[q] = argmin_j ||Phi_s[source_queries[q]] C - Phi_t[j]||`` over all target
+    vertices and ``backward[q] = argmin_i ||Phi_s[i] C - Phi_t[target_queries[q]]||``.
+    A map of 50 eigenpairs cannot slide one region against the rest of the shape, which is
+    the error that local, geodesic-consistency refinements of sparse matches cannot see
+    (their references slide with the region).
+
+    Args:
+        evals_s, evecs_s, mass_s: float ``[K_s]``, ``[N_s, K_s]`` (M-orthonormal), ``[N_s]``.
+        evals_t, evecs_t, mass_t: the same for the target.
+        source_indices, target_indices: long ``[P]`` matched vertices (``-1`` target: ignored).
+        source_queries: long ``[Q_s]`` source vertices to carry to the target.
+        target_queries: long ``[Q_t]`` target vertices to carry back to the source.
+        size, initial_size, step, num_subset, landmark_weight, seed: see above.
+
+    Returns:
+        ``(forward [Q_s], backward [Q_t])`` long vertex indices on the other shape.
+
+    Example:
+        >>> from unispec_torch.mesh.synthetic import synthetic_pair
+        >>> from unispec_torch.mesh import compute_operators
+        >>> mesh, _ = synthetic_pair(0, resolution=1)
+        >>> o = compute_operators(mesh, k=30).to_torch(torch.float64)
+        >>> marks = torch.arange(0, mesh.num_vertices, 5)
+        >>> fwd, back = spectral_transfer(o["evals"], o["evecs"], o["mass"], o["evals"],
+        ...     o["evecs"], o["mass"], marks, marks, marks[:10], marks[:10], size=30)
+        >>> bool((fwd == marks[:10]).all() and (back == marks[:10]).all())
+        True
+    """
+    ev_s, phi_s, m_s = normalize_eigenbasis(evals_s, evecs_s, mass_s)
+    ev_t, phi_t, m_t = normalize_eigenbasis(evals_t, evecs_t, mass_t)
+    check_same_device(("evecs_s", evecs_s), ("evecs_t", evecs_t))
+    device = phi_s.device
+    n_s, n_t = phi_s.shape[0], phi_t.shape[0]
+    src = _check_indices(source_indices, "source_indices", n_s, device)
+    tgt = _check_indices(target_indices, "target_indices", n_t, device, allow_unmatched=True)
+    if src.numel() != tgt.numel():
+        raise TensorError(
+            f"source_indices has {src.numel()} entries but target_indices {tgt.numel()}"
+        )
+    keep = tgt >= 0
+    if int(keep.sum()) < 3:
+        raise TensorError(f"need at least 3 matched pairs, got {int(keep.sum())}")
+    src, tgt = src[keep], tgt[keep]
+    q_s = _check_indices(source_queries, "source_queries", n_s, device)
+    q_t = _check_indices(target_queries, "target_queries", n_t, device)
+    size = min(_check_size(size, "size"), phi_s.shape[1], phi_t.shape[1])
+    k0 = min(_check_size(initial_size, "initial_size"), size, max(2, src.numel() // 4))
+    C0, _ = landmark_functional_map(ev_s, phi_s, ev_t, phi_t, src, tgt, size=k0)
+    generator = torch.Generator().manual_seed(int(seed))
+    C = zoomout(
+        phi_s,
+        phi_t,
+        C0,
+        final_size=size,
+        step=_check_size(step, "step"),
+        source_subset=_area_subset(m_s, _check_size(num_subset, "num_subset"), generator),
+        target_subset=_area_subset(m_t, num_subset, generator),
+        bijective=True,
+        evals_s=ev_s,
+        evals_t=ev_t,
+        landmarks=(src, tgt) if landmark_weight > 0 else None,
+        landmark_weight=max(float(landmark_weight), 1e-12),
+    )
+    embedded_s = phi_s[:, :size] @ C
+    forward = _nearest_neighbor(embedded_s[q_s], phi_t[:, :size])
+    backward = _nearest_neighbor(phi_t[q_t, :size], embedded_s)
+    return forward, backward
 
 
 def soft_to_landmarks(

@@ -43,7 +43,7 @@ import numpy as np
 import torch
 from scipy.optimize import linear_sum_assignment
 
-from unispec_torch._checks import check_choice
+from unispec_torch._checks import check_choice, check_positive_int
 from unispec_torch._threads import single_blas_thread, torch_threads
 from unispec_torch.anchors import (
     AnchorResult,
@@ -65,6 +65,7 @@ __all__ = [
     "ShapeMatcher",
     "refine_matches",
     "reject_outliers",
+    "drop_disagreements",
 ]
 
 
@@ -100,6 +101,15 @@ class MatcherConfig:
     outlier when its consistency cost exceeds ``outlier_factor`` times the median cost),
     ``min_matched_fraction`` (never drop more).
 
+    Spectral consensus (with ``refine``): ``spectral_refine`` (after ``pre_refine_passes``
+    refinement passes from the assignment, a functional map of ``spectral_size``
+    eigenpairs, fitted on ``spectral_subset`` vertices per shape, carries every sample to
+    the other shape, :func:`~unispec_torch.dense.spectral_transfer`; the ``refine_passes``
+    passes then start there, so a region whose assignment slid as a whole comes back),
+    ``consensus_tolerance`` (a final match farther than this from the pre-refined one, in
+    units of ``d_max``, is dropped, largest disagreement first, within
+    ``min_matched_fraction``; None = keep all).
+
     Execution: ``device``, ``dtype`` (``"float64"`` or ``"float32"``), ``num_threads``
     (torch intra-op threads; None = leave as is).
     """
@@ -132,6 +142,11 @@ class MatcherConfig:
     refine_radius: float = 2.0
     refine_scale: float = 0.07
     refine_follow: bool = True
+    spectral_refine: bool = True
+    spectral_size: int = 50
+    spectral_subset: int = 1000
+    pre_refine_passes: int = 3
+    consensus_tolerance: float | None = 0.05
     outliers: bool = True
     outlier_factor: float = 3.0
     min_matched_fraction: float = 0.9
@@ -163,6 +178,17 @@ class MatcherConfig:
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
                 raise ConfigError(f"{name} must be a positive number, got {value!r}")
+        for name in ("spectral_size", "spectral_subset"):
+            check_positive_int(getattr(self, name), name)
+        if isinstance(self.pre_refine_passes, bool) or not (
+            isinstance(self.pre_refine_passes, (int, np.integer)) and self.pre_refine_passes >= 0
+        ):
+            raise ConfigError(
+                f"pre_refine_passes must be an integer >= 0, got {self.pre_refine_passes!r}"
+            )
+        tol = self.consensus_tolerance
+        if tol is not None and not (np.isfinite(tol) and tol > 0):
+            raise ConfigError(f"consensus_tolerance must be None or > 0, got {tol!r}")
         for name in ("anchor_orientation_weight", "assignment_orientation_weight"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value >= 0):
@@ -379,6 +405,7 @@ def refine_matches(
     reliability: np.ndarray | None = None,
     source_samples: np.ndarray | None = None,
     follow: bool = False,
+    start: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Move each match to the target vertex that best agrees with the other matches.
 
@@ -406,6 +433,10 @@ def refine_matches(
         source_samples: int64 ``[n]`` source vertex of each source sample (needed by
             ``follow``; default: the nearest vertex of each source field, its zero).
         follow: re-centre the windows on the current vertices every pass.
+        start: optional ``(target vertex per source sample [n], source vertex per target
+            sample [m])`` (-1: none) where the first pass's windows are centred instead of
+            the assigned samples (and ``sample_map``'s pairs), e.g. from
+            :func:`unispec_torch.dense.spectral_transfer`.
 
     Returns:
         ``(matches [n] target vertex or -1, cost [n], source_vertex_of_target [m] or -1)``.
@@ -421,13 +452,27 @@ def refine_matches(
     inverse = np.full(m, -1, dtype=np.int64)
     inverse[sample_map[matched]] = matched
     rel = np.ones(n) if reliability is None else np.asarray(reliability, dtype=np.float64)
-    current = np.where(sample_map >= 0, target_samples[np.maximum(sample_map, 0)], -1)
-    source_of_target = np.where(inverse >= 0, source_samples[np.maximum(inverse, 0)], -1)
+    if start is None:
+        current = np.where(sample_map >= 0, target_samples[np.maximum(sample_map, 0)], -1)
+        source_of_target = np.where(inverse >= 0, source_samples[np.maximum(inverse, 0)], -1)
+    else:
+        current, source_of_target = (np.asarray(x, dtype=np.int64).copy() for x in start)
+        if current.shape != (n,) or source_of_target.shape != (m,):
+            raise TensorError(
+                f"start must be ([{n}], [{m}]) vertex arrays, got "
+                f"({current.shape}, {source_of_target.shape})"
+            )
+        # every target sample is a reference end; its reliability: the source sample
+        # nearest to its start vertex
+        inverse = np.where(
+            source_of_target >= 0, dist_s[:, np.maximum(source_of_target, 0)].argmin(0), -1
+        )
     windows_s = _windows(dist_s, source_of_target, radius_s)
     windows_t = _windows(dist_t, current, radius_t)
     cost = np.full(n, np.inf)
     for _ in range(max(1, passes)):
         # target sample j -> source vertex; references: (target vertex t_i, source sample i)
+        matched = np.nonzero(current >= 0)[0]
         u, _ = _refine_side(
             dist_t, dist_s, current[matched], matched, windows_s, rel[matched], scale
         )
@@ -503,6 +548,46 @@ def reject_outliers(
     drop = still[np.argsort(-cost[still])][:allowed]
     matches[drop] = -1
     return matches, cost, num_outliers, reassigned, int(len(drop))
+
+
+def drop_disagreements(
+    dist_t: np.ndarray,
+    matches: np.ndarray,
+    reference: np.ndarray,
+    *,
+    tolerance: float,
+    min_matched_fraction: float = 0.9,
+) -> tuple[np.ndarray, int]:
+    """Drop matches that lie farther than ``tolerance`` from a second estimate.
+
+    Two estimates of each match that were reached by different routes (the refinement
+    from the assignment and the one restarted from the spectral transfer) and disagree
+    mark a region where at least one of them slid; neither can be trusted there. The
+    distance between two target vertices ``a, b`` is bounded from below by
+    ``max_k |d(k, a) - d(k, b)|`` over the target samples ``k`` (triangle inequality),
+    which is close to ``d(a, b)`` when the samples are dense. Largest disagreements go
+    first, never below ``min_matched_fraction`` of the samples matched.
+
+    Args:
+        dist_t: float ``[m, N_t]`` target-sample distance fields / ``d_max``.
+        matches, reference: int64 ``[n]`` target vertices (-1 = none).
+        tolerance: in units of ``d_max``.
+
+    Returns:
+        ``(matches [n], number dropped)``.
+    """
+    matches = np.asarray(matches, dtype=np.int64).copy()
+    reference = np.asarray(reference, dtype=np.int64)
+    both = np.nonzero((matches >= 0) & (reference >= 0))[0]
+    gap = np.zeros(len(matches))
+    if len(both):
+        gap[both] = np.abs(dist_t[:, matches[both]] - dist_t[:, reference[both]]).max(0)
+    allowed = int(np.floor((1.0 - min_matched_fraction) * len(matches) + 1e-9))
+    allowed = max(0, allowed - int(np.sum(matches < 0)))
+    far = np.nonzero(gap > tolerance)[0]
+    drop = far[np.argsort(-gap[far])][:allowed]
+    matches[drop] = -1
+    return matches, int(len(drop))
 
 
 # ----------------------------------------------------------------------------- matcher
@@ -788,18 +873,7 @@ class ShapeMatcher:
         # many small BLAS calls: a second (spinning) BLAS thread only costs on 2 busy cores
         with single_blas_thread():
             if cfg.refine:
-                matches, cost, source_of_target = refine_matches(
-                    dist_s,
-                    dist_t,
-                    hard,
-                    pt.samples,
-                    radius_s=cfg.refine_radius * ps.spacing,
-                    radius_t=cfg.refine_radius * pt.spacing,
-                    scale=cfg.refine_scale,
-                    passes=cfg.refine_passes,
-                    source_samples=ps.samples,
-                    follow=cfg.refine_follow,
-                )
+                matches, cost, source_of_target, pre = self._refine(ps, pt, hard, timings)
                 if cfg.outliers:
                     matches, cost, num_outliers, num_reassigned, num_dropped = reject_outliers(
                         dist_s,
@@ -811,6 +885,16 @@ class ShapeMatcher:
                         scale=cfg.refine_scale,
                         min_matched_fraction=cfg.min_matched_fraction,
                     )
+                if pre is not None and cfg.consensus_tolerance is not None:
+                    matches, dropped = drop_disagreements(
+                        dist_t,
+                        matches,
+                        pre,
+                        tolerance=cfg.consensus_tolerance,
+                        min_matched_fraction=cfg.min_matched_fraction,
+                    )
+                    num_outliers += dropped
+                    num_dropped += dropped
         timings["refinement"] = time.perf_counter() - t0
         timings["refinement_cpu"] = time.process_time() - c0
         timings["total"] = time.perf_counter() - t_start
@@ -840,6 +924,65 @@ class ShapeMatcher:
             target=pt,
             config=cfg,
         )
+
+    def _refine(self, ps, pt, hard, timings):
+        """Vertex refinement, optionally restarted from the spectral transfer.
+
+        Returns ``(matches, cost, source_of_target, pre)``; ``pre`` (the matches before the
+        spectral restart) is None without ``spectral_refine``.
+        """
+        cfg = self.config
+        dist_s = ps.sample_distances / ps.d_max
+        dist_t = pt.sample_distances / pt.d_max
+        common = dict(
+            radius_s=cfg.refine_radius * ps.spacing,
+            radius_t=cfg.refine_radius * pt.spacing,
+            scale=cfg.refine_scale,
+            source_samples=ps.samples,
+            follow=cfg.refine_follow,
+        )
+        if not cfg.spectral_refine:
+            out = refine_matches(
+                dist_s, dist_t, hard, pt.samples, passes=cfg.refine_passes, **common
+            )
+            return (*out, None)
+        if cfg.pre_refine_passes > 0:
+            pre, _, _ = refine_matches(
+                dist_s, dist_t, hard, pt.samples, passes=cfg.pre_refine_passes, **common
+            )
+        else:
+            pre = np.where(hard >= 0, pt.samples[np.maximum(hard, 0)], -1)
+        t0 = time.perf_counter()
+        start = self._spectral_start(ps, pt, pre)
+        timings["spectral"] = time.perf_counter() - t0
+        out = refine_matches(
+            dist_s, dist_t, hard, pt.samples, passes=cfg.refine_passes, start=start, **common
+        )
+        return (*out, pre)
+
+    def _spectral_start(self, ps, pt, matches):
+        from unispec_torch.dense import spectral_transfer
+
+        cfg = self.config
+        ops_s = ps.operators.to_torch(torch.float32, cfg.device)
+        ops_t = pt.operators.to_torch(torch.float32, cfg.device)
+        ok = matches >= 0
+        forward, backward = spectral_transfer(
+            ops_s["evals"],
+            ops_s["evecs"],
+            ops_s["mass"],
+            ops_t["evals"],
+            ops_t["evecs"],
+            ops_t["mass"],
+            torch.as_tensor(ps.samples[ok], device=cfg.device),
+            torch.as_tensor(matches[ok], device=cfg.device),
+            torch.as_tensor(ps.samples, device=cfg.device),
+            torch.as_tensor(pt.samples, device=cfg.device),
+            size=cfg.spectral_size,
+            num_subset=cfg.spectral_subset,
+            seed=cfg.seed,
+        )
+        return forward.cpu().numpy(), backward.cpu().numpy()
 
     def _prepare_pair(self, source, target):
         t_start = time.perf_counter()
