@@ -19,6 +19,7 @@ from unispec_torch.dense import (
     pointwise_functional_map,
     precise_map,
     soft_to_landmarks,
+    spectral_transfer,
     vertex_neighbors,
     zoomout,
 )
@@ -467,3 +468,42 @@ def test_dense_from_match_on_the_synthetic_pair():
         dense_from_match(result, eigenpairs=0)
     with pytest.raises(ConfigError, match="unknown option|unexpected|search"):
         dense_from_match(result, search="nope")
+
+
+def test_spectral_transfer_on_a_permuted_copy(synthetic):
+    """Exact landmarks on every 4th vertex recover the permutation both ways; 10 % wrong and
+    4 % unmatched (-1, ignored) landmarks still give > 90 %; a fit on 300 sampled vertices
+    lands within 2.5 mean edge lengths; bad input raises."""
+    mesh, ops, perm = synthetic
+    evals_t, evecs_t, mass_t, _, inverse = _permuted_target(mesh, ops, perm)
+    bases = _pair_bases(ops, evals_t, evecs_t, mass_t)
+    n = mesh.num_vertices
+    marks = torch.arange(0, n, 4)
+    queries = torch.arange(0, n, 3)
+
+    def run(targets, num_subset):
+        fwd, back = spectral_transfer(
+            *bases, marks, targets, queries, inverse[queries], size=40, num_subset=num_subset
+        )
+        assert fwd.shape == queries.shape and back.shape == queries.shape
+        return perm[fwd], back  # both as source vertices
+
+    for found in run(inverse[marks], n):
+        assert torch.equal(found, queries)
+    noisy = inverse[marks].clone()
+    noisy[::10] = noisy.flip(0)[::10]
+    noisy[1::25] = -1
+    for found in run(noisy, n):
+        assert (found == queries).float().mean() > 0.9
+    # subsets: each vertex can only reach the subset's spacing (about 1.7 edges here)
+    pos = torch.as_tensor(mesh.vertices)
+    edge = (pos[mesh.faces[:, 0]] - pos[mesh.faces[:, 1]]).norm(dim=1).mean()
+    for found in run(inverse[marks], 300):
+        off = (pos[found] - pos[queries]).norm(dim=1) / edge
+        assert (off < 2.5).float().mean() > 0.95, off.quantile(0.95)
+    with pytest.raises(TensorError, match="at least 3"):
+        spectral_transfer(*bases, marks[:2], inverse[marks[:2]], queries, queries)
+    with pytest.raises(TensorError, match="source_queries"):
+        spectral_transfer(*bases, marks, inverse[marks], queries + n, queries)
+    with pytest.raises(ConfigError, match="size"):
+        spectral_transfer(*bases, marks, inverse[marks], queries, queries, size=0)

@@ -8,11 +8,12 @@ import numpy as np
 import pytest
 import torch
 
-from unispec_torch.errors import ConfigError, SamplingError
+from unispec_torch.errors import ConfigError, SamplingError, TensorError
 from unispec_torch.matcher import (
     PRESETS,
     MatcherConfig,
     ShapeMatcher,
+    drop_disagreements,
     refine_matches,
     reject_outliers,
 )
@@ -64,6 +65,13 @@ def test_presets_and_config_validation():
     with pytest.raises(ConfigError, match="anchor_curvature_radius"):
         ShapeMatcher(anchor_curvature_radius=0.0)
     assert ShapeMatcher(anchor_curvature_radius=None).config.anchor_curvature_radius is None
+    for bad in (dict(spectral_size=0), dict(spectral_subset=2.5), dict(pre_refine_passes=-1)):
+        with pytest.raises(ConfigError, match=next(iter(bad))):
+            ShapeMatcher(**bad)
+    with pytest.raises(ConfigError, match="consensus_tolerance"):
+        ShapeMatcher(consensus_tolerance=0.0)
+    assert ShapeMatcher(consensus_tolerance=None).config.consensus_tolerance is None
+    assert not ShapeMatcher("paper").config.refine  # no refinement, no spectral consensus
 
 
 def test_result_shapes(result):
@@ -179,3 +187,51 @@ def test_refinement_windows_follow_the_matches():
     np.testing.assert_array_equal(followed, samples)
     np.testing.assert_array_equal(back, samples)
     assert cost.max() < 1e-6
+
+
+def test_refinement_from_start_vertices():
+    """Windows centred on given start vertices (the spectral transfer) instead of the
+    assignment: two samples swapped 0.5 apart cannot travel back through windows of 0.12 in
+    two passes, but come back when the start is near the truth."""
+    x = np.linspace(0, 1, 101)
+    dist_all = np.abs(x[:, None] - x[None])
+    samples = np.arange(0, 101, 10)
+    dist = dist_all[samples]
+    swapped = np.arange(len(samples))
+    swapped[[2, 7]] = [7, 2]
+    kwargs = dict(radius_s=0.12, radius_t=0.12, scale=10.0, source_samples=samples, follow=True)
+    plain, _, _ = refine_matches(dist, dist, swapped, samples, passes=2, **kwargs)
+    assert plain[2] != 20 and plain[7] != 70
+    start = (samples.copy(), samples.copy())
+    start[0][[2, 7]] = [23, 68]  # near the truth, off the samples
+    fixed, cost, back = refine_matches(
+        dist, dist, swapped, samples, passes=2, start=start, **kwargs
+    )
+    np.testing.assert_array_equal(fixed, samples)
+    np.testing.assert_array_equal(back, samples)
+    assert cost.max() < 1e-6
+    with pytest.raises(TensorError, match="start"):
+        refine_matches(dist, dist, swapped, samples, start=(samples[:3], samples), **kwargs)
+
+
+def test_drop_disagreements_hand_computed():
+    """Target = points on a line, samples every 0.1: gaps are |a - b| exactly."""
+    x = np.linspace(0, 1, 101)
+    dist_t = np.abs(x[np.arange(0, 101, 10)][:, None] - x[None])
+    matches = np.array([0, 10, 20, 30, 40, 50, 60, 70, 80, -1])
+    reference = np.array([0, 13, 20, 38, 40, 50, 60, 70, 80, 90])  # gaps 0.03 and 0.08
+    out, dropped = drop_disagreements(
+        dist_t, matches, reference, tolerance=0.05, min_matched_fraction=0.5
+    )
+    assert dropped == 1 and out[3] == -1
+    np.testing.assert_array_equal(np.delete(out, 3), np.delete(matches, 3))
+    # the budget: 10 samples, 0.9 matched at least, one already unmatched -> none dropped
+    out, dropped = drop_disagreements(
+        dist_t, matches, reference, tolerance=0.02, min_matched_fraction=0.9
+    )
+    assert dropped == 0
+    np.testing.assert_array_equal(out, matches)
+    out, dropped = drop_disagreements(
+        dist_t, matches, reference, tolerance=0.02, min_matched_fraction=0.8
+    )
+    assert dropped == 1 and out[3] == -1  # the larger of the two gaps goes first
