@@ -11,7 +11,8 @@ present, plus ``--pair SOURCE TARGET`` pairs sharing vertex order) it matches
 with 200 samples, and prints D_avg, D_max (geodesic error / target diameter, over the matched
 samples), the matched fraction, the sampling floor, the flip rate and the time per pair, next
 to the published figures, for both presets and the ablations (assignment on the signatures,
-on the SLH affinity only, on the unified embedding; anchors without orientation).
+on the SLH affinity only, on the unified embedding; the refinement without its spectral
+restart and consensus; anchors without orientation).
 
 The first (``default``) run of each pair is end to end with nothing cached and is the timed
 one (wall and CPU seconds); the other rows reuse that run's per-mesh preprocessing
@@ -56,6 +57,7 @@ VARIANTS = [
     ("ablation: LAP on SLH only", "default", {"assignment": "slh", "refine": False}),
     ("ablation: LAP on embedding", "default", {"refine": False}),
     ("ablation: signatures + refine", "default", {"assignment": "signatures"}),
+    ("ablation: no spectral consensus", "default", {"spectral_refine": False}),
     ("ablation: no orientation", "default", {"use_orientation": False}),
 ]
 

@@ -250,6 +250,20 @@ refinement windows following the matches, 6 passes (defaults; before: windows pi
   michael 0.0246/0.097 -> 0.0226/0.092. 4 passes: michael 0.0248/0.134; refine scale .05 /
   .09 (6 passes): michael 0.0240/0.119 flips 4 % / cat 0.0209/0.081; travel capped at 4
   spacings from the assigned sample: remeshed cat seed 1 0.0272/0.121.
+spectral consensus (defaults spectral_refine, pre_refine_passes 3, spectral_size 50,
+  spectral_subset 1000, consensus_tolerance .05; before: the refinement from the assignment
+  only), same prepared shapes, seeds 1-3, D_avg / D_max (matched):
+  remeshed cat 0.0262/0.076, 0.0197/0.084, 0.0209/0.067 -> 0.0184/0.069 (0.96),
+  0.0162/0.088 (0.955), 0.0157/0.064 (0.97); cat 0.0181/0.074 -> 0.0144-0.0148/0.074
+  (0.94-0.965); remeshed michael 0.0224/0.114, 0.0133/0.075, 0.0208/0.098 -> 0.0150/0.092
+  (0.92), 0.0101/0.043 (0.96), 0.0137/0.044 (0.915); michael 0.0226/0.092 ->
+  0.0113-0.0133/0.049-0.056 (0.91). The restart alone (no consensus drop) leaves remeshed
+  michael seed 1 at 0.0171/0.162: its head (17 samples) slides in the 50-eigenpair map too
+  (head mean error 0.064 against 0.038 before); the drop of matches more than 0.05 from the
+  pre-refined ones removes it. There, with the fit on 2000 vertices in 2-eigenpair steps:
+  restart from the raw assignment (0 pre-passes) 0.0183/0.142; 1, 2, 3, 4 pre-passes with
+  the drop 0.0174/0.162, 0.0116/0.047, 0.0142/0.092, 0.0142/0.092. That fit gives the same
+  errors elsewhere for 8x the time (1.2 s against 0.15 s).
 Full tables: docs/results.md and the issue-4 notes.
 """
 
