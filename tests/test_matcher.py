@@ -235,3 +235,24 @@ def test_drop_disagreements_hand_computed():
         dist_t, matches, reference, tolerance=0.02, min_matched_fraction=0.8
     )
     assert dropped == 1 and out[3] == -1  # the larger of the two gaps goes first
+
+
+def test_real_tosca_cat_meets_the_table2_target(shared_data):
+    """cat0 -> cat1 (28K vertices, target vertex order shuffled), the default preset end to
+    end: the issue's Table 2 target (D_avg <= 0.024, D_max <= 0.117), no mirrored samples, at
+    least 90 % matched, and the spectral restart ran."""
+    from unispec_torch.mesh import load_mesh
+    from unispec_torch.metrics import load_symmetry_map
+
+    tosca = shared_data / "tosca"
+    source, target = load_mesh(tosca / "cat0.off"), load_mesh(tosca / "cat1.off")
+    shuffled, new_index = shuffle_vertices(target, seed=11)
+    sym = load_symmetry_map(tosca / "cat.sym", target.num_vertices)
+    old = np.empty_like(new_index)
+    old[new_index] = np.arange(len(new_index))
+    result = ShapeMatcher(num_threads=1).match(source, shuffled)
+    figures = evaluate_match(result, new_index, new_index[sym[old]])
+    assert figures["D_avg"] <= 0.024 and figures["D_max"] <= 0.117, figures
+    assert figures["flip_rate"] == 0.0
+    assert result.matched_fraction >= 0.9
+    assert "spectral" in result.timings
