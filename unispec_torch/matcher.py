@@ -312,11 +312,13 @@ class MatchResult:
         anchors: :class:`~unispec_torch.anchors.AnchorResult` (sample indices);
             anchor_vertices: int64 ``[k, 2]`` (source vertex, target vertex).
         matched_fraction: share of source samples with a match.
-        num_outliers: matches flagged; num_reassigned: of those, re-assigned; num_dropped:
-            set to -1.
+        num_outliers: matches flagged (by the outlier control, and by the spectral
+            consensus, :func:`drop_disagreements`); num_reassigned: of those, re-assigned;
+            num_dropped: set to -1.
         orientation: orientation agreement of the final matches.
         timings: seconds per stage (``load``, ``operators``, ``sampling``, ``signatures``,
-            ``anchors``, ``correspondence``, ``refinement``, ``total``).
+            ``anchors``, ``correspondence``, ``refinement``, of which ``spectral`` is the
+            spectral restart's functional map, ``total``).
         source_mesh, target_mesh, source_operators, target_operators: for the dense step
             (:func:`unispec_torch.dense.dense_from_match`) and for evaluation.
         source, target: the :class:`PreparedShape` of each side.
