@@ -17,9 +17,14 @@ Pipeline of :meth:`ShapeMatcher.match` (per-stage wall times in ``MatchResult.ti
    (:func:`~unispec_torch.functional.unified_spectral_correspondence`).
 7. ``refinement``: each match moved to the target *vertex* within ``refine_radius`` sample
    spacings of its current position that best agrees with the geodesic distances to the
-   other matches, ``refine_passes`` times, the window following the match
-   (:func:`refine_matches`), then matches that disagree with their neighbours are re-assigned
-   by a global search or dropped (``-1``; :func:`reject_outliers`).
+   other matches, the window following the match (:func:`refine_matches`). With
+   ``spectral_refine``: ``pre_refine_passes`` passes from the assignment, then a
+   ``spectral_size``-eigenpair functional map of those matches carries every sample across
+   (``spectral``, :func:`~unispec_torch.dense.spectral_transfer`) and the ``refine_passes``
+   passes start there, so that a region whose assignment slid as a whole comes back. Then
+   matches that disagree with their neighbours are re-assigned by a global search or dropped
+   (``-1``; :func:`reject_outliers`), and so are matches farther than
+   ``consensus_tolerance`` from their pre-refined position (:func:`drop_disagreements`).
 
 Presets (:data:`PRESETS`):
 
