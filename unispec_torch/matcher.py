@@ -491,7 +491,8 @@ def refine_matches(
     windows_s = _windows(dist_s, source_of_target, radius_s)
     windows_t = _windows(dist_t, current, radius_t)
     cost = np.full(n, np.inf)
-    for _ in range(max(1, passes)):
+    passes = max(1, passes)
+    for step in range(passes):
         # target sample j -> source vertex; references: (target vertex t_i, source sample i)
         matched = np.nonzero(current >= 0)[0]
         u, _ = _refine_side(
@@ -502,7 +503,7 @@ def refine_matches(
         ref_w = np.where(inverse[refs] >= 0, rel[np.maximum(inverse[refs], 0)], 0.0)
         v, cost = _refine_side(dist_s, dist_t, u[refs], refs, windows_t, ref_w, scale)
         current = v
-        if follow:
+        if follow and step < passes - 1:
             windows_s = _windows(dist_s, source_of_target, radius_s)
             windows_t = _windows(dist_t, current, radius_t)
     return current, cost, source_of_target
