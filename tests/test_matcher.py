@@ -235,6 +235,19 @@ def test_drop_disagreements_hand_computed():
         dist_t, matches, reference, tolerance=0.02, min_matched_fraction=0.8
     )
     assert dropped == 1 and out[3] == -1  # the larger of the two gaps goes first
+    # a reference that was itself an outlier (cost > 3 x median) is no second opinion
+    cost = np.full(10, 0.01)
+    cost[3] = 0.5
+    out, dropped = drop_disagreements(
+        dist_t,
+        matches,
+        reference,
+        tolerance=0.02,
+        min_matched_fraction=0.5,
+        reference_cost=cost,
+        factor=3.0,
+    )
+    assert dropped == 1 and out[1] == -1 and out[3] == 30
 
 
 def test_real_tosca_cat_meets_the_table2_target(shared_data):

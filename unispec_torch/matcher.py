@@ -579,6 +579,8 @@ def drop_disagreements(
     *,
     tolerance: float,
     min_matched_fraction: float = 0.9,
+    reference_cost: np.ndarray | None = None,
+    factor: float = 3.0,
 ) -> tuple[np.ndarray, int]:
     """Drop matches that lie farther than ``tolerance`` from a second estimate.
 
@@ -590,17 +592,29 @@ def drop_disagreements(
     which is close to ``d(a, b)`` when the samples are dense. Largest disagreements go
     first, never below ``min_matched_fraction`` of the samples matched.
 
+    With ``reference_cost`` (the consistency cost of each reference match,
+    :func:`refine_matches`) only references that were themselves consistent (cost at most
+    ``factor`` times the median, the outlier rule of :func:`reject_outliers`) are a second
+    opinion: a reference that was an outlier explains the disagreement by itself.
+
     Args:
         dist_t: float ``[m, N_t]`` target-sample distance fields / ``d_max``.
         matches, reference: int64 ``[n]`` target vertices (-1 = none).
         tolerance: in units of ``d_max``.
+        reference_cost: optional float ``[n]``; factor: its outlier threshold.
 
     Returns:
         ``(matches [n], number dropped)``.
     """
     matches = np.asarray(matches, dtype=np.int64).copy()
     reference = np.asarray(reference, dtype=np.int64)
-    both = np.nonzero((matches >= 0) & (reference >= 0))[0]
+    usable = (matches >= 0) & (reference >= 0)
+    if reference_cost is not None:
+        reference_cost = np.asarray(reference_cost, dtype=np.float64)
+        finite = np.isfinite(reference_cost)
+        if finite.any():
+            usable &= reference_cost <= factor * float(np.median(reference_cost[finite]))
+    both = np.nonzero(usable)[0]
     gap = np.zeros(len(matches))
     if len(both):
         gap[both] = np.abs(dist_t[:, matches[both]] - dist_t[:, reference[both]]).max(0)
@@ -911,9 +925,11 @@ class ShapeMatcher:
                     matches, dropped = drop_disagreements(
                         dist_t,
                         matches,
-                        pre,
+                        pre[0],
                         tolerance=cfg.consensus_tolerance,
                         min_matched_fraction=cfg.min_matched_fraction,
+                        reference_cost=pre[1],
+                        factor=cfg.outlier_factor,
                     )
                     num_outliers += dropped
                     num_dropped += dropped
@@ -950,8 +966,9 @@ class ShapeMatcher:
     def _refine(self, ps, pt, hard, timings):
         """Vertex refinement, optionally restarted from the spectral transfer.
 
-        Returns ``(matches, cost, source_of_target, pre)``; ``pre`` (the matches before the
-        spectral restart) is None without ``spectral_refine``.
+        Returns ``(matches, cost, source_of_target, pre)``; ``pre`` = ``(matches, cost)``
+        before the spectral restart (cost None without pre-passes), None without
+        ``spectral_refine``.
         """
         cfg = self.config
         dist_s = ps.sample_distances / ps.d_max
@@ -968,8 +985,9 @@ class ShapeMatcher:
                 dist_s, dist_t, hard, pt.samples, passes=cfg.refine_passes, **common
             )
             return (*out, None)
+        pre_cost = None
         if cfg.pre_refine_passes > 0:
-            pre, _, _ = refine_matches(
+            pre, pre_cost, _ = refine_matches(
                 dist_s, dist_t, hard, pt.samples, passes=cfg.pre_refine_passes, **common
             )
         else:
@@ -980,7 +998,7 @@ class ShapeMatcher:
         out = refine_matches(
             dist_s, dist_t, hard, pt.samples, passes=cfg.refine_passes, start=start, **common
         )
-        return (*out, pre)
+        return (*out, (pre, pre_cost))
 
     def _spectral_start(self, ps, pt, matches):
         from unispec_torch.dense import spectral_transfer
