@@ -113,7 +113,8 @@ class MatcherConfig:
     passes then start there, so a region whose assignment slid as a whole comes back),
     ``consensus_tolerance`` (a final match farther than this from the pre-refined one, in
     units of ``d_max``, is dropped, largest disagreement first, within
-    ``min_matched_fraction``; None = keep all).
+    ``min_matched_fraction``, unless the pre-refined match was itself an outlier by the
+    ``outlier_factor`` rule; None = keep all).
 
     Execution: ``device``, ``dtype`` (``"float64"`` or ``"float32"``), ``num_threads``
     (torch intra-op threads; None = leave as is).
@@ -269,6 +270,10 @@ spectral consensus (defaults spectral_refine, pre_refine_passes 3, spectral_size
   restart from the raw assignment (0 pre-passes) 0.0183/0.142; 1, 2, 3, 4 pre-passes with
   the drop 0.0174/0.162, 0.0116/0.047, 0.0142/0.092, 0.0142/0.092. That fit gives the same
   errors elsewhere for 8x the time (1.2 s against 0.15 s).
+  Consensus partner: only pre-refined matches that were themselves consistent (cost <= 3 x
+  median) count; the others were outliers that explain the disagreement alone. Same errors,
+  matched fraction cat 0.94-0.965 -> 0.96-0.985, remeshed cat 0.955-0.97 -> 0.97-0.985,
+  michael 0.91 -> 0.965, remeshed michael 0.915-0.96 -> 0.94-0.985.
 Full tables: docs/results.md and the issue-4 notes.
 """
 
