@@ -985,7 +985,8 @@ class ShapeMatcher:
             source_samples=ps.samples,
             follow=cfg.refine_follow,
         )
-        if not cfg.spectral_refine:
+        # the functional-map fit needs a few matched pairs (tiny or degenerate inputs)
+        if not cfg.spectral_refine or int(np.sum(hard >= 0)) < 8:
             out = refine_matches(
                 dist_s, dist_t, hard, pt.samples, passes=cfg.refine_passes, **common
             )
