@@ -20,7 +20,7 @@ one (wall and CPU seconds); the other rows reuse that run's per-mesh preprocessi
 
 Usage::
 
-    python examples/reproduce_table2.py [--pair S.off T.off] [--quick]
+    python examples/reproduce_table2.py [--pair S.off T.off] [--quick] [--reverse]
 """
 
 from __future__ import annotations
@@ -62,13 +62,18 @@ VARIANTS = [
 ]
 
 
-def shared_pairs():
+def shared_pairs(reverse: bool = False):
+    """The shared TOSCA pairs; with ``reverse`` also each pair the other way round (target ->
+    source: never used to choose a constant). One ``.sym`` serves both poses of a class."""
     root = Path(__file__).resolve().parents[2] / "shared" / "data" / "tosca"
     out = []
     for name, (a, b) in {"cat": ("cat0", "cat1"), "michael": ("michael1", "michael2")}.items():
         if (root / f"{a}.off").is_file():
             sym = root / f"{name}.sym"
-            out.append((name, root / f"{a}.off", root / f"{b}.off", sym if sym.is_file() else None))
+            sym = sym if sym.is_file() else None
+            out.append((name, root / f"{a}.off", root / f"{b}.off", sym))
+            if reverse:
+                out.append((f"{name} reversed", root / f"{b}.off", root / f"{a}.off", sym))
     return out
 
 
@@ -109,9 +114,14 @@ def main():
     # second torch thread made the correspondence stage 3.0 s instead of 0.06 s
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--quick", action="store_true", help="default and paper presets only")
+    parser.add_argument(
+        "--reverse", action="store_true", help="also each shared pair the other way round"
+    )
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    pairs = shared_pairs() + [(Path(s).stem, Path(s), Path(t), None) for s, t in args.pair]
+    pairs = shared_pairs(args.reverse) + [
+        (Path(s).stem, Path(s), Path(t), None) for s, t in args.pair
+    ]
     variants = VARIANTS[:2] if args.quick else VARIANTS
     header = f"  {'variant':32s} D_avg  D_max   matched floor(avg/max)  flips  wall_s  cpu_s"
     for name, source_path, target_path, sym_path in pairs:
