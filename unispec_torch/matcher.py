@@ -273,7 +273,9 @@ spectral consensus (defaults spectral_refine, pre_refine_passes 3, spectral_size
   Consensus partner: only pre-refined matches that were themselves consistent (cost <= 3 x
   median) count; the others were outliers that explain the disagreement alone. Same errors,
   matched fraction cat 0.94-0.965 -> 0.96-0.985, remeshed cat 0.955-0.97 -> 0.97-0.985,
-  michael 0.91 -> 0.965, remeshed michael 0.915-0.96 -> 0.94-0.985.
+  michael 0.91 -> 0.965, remeshed michael 0.915-0.96 -> 0.94-0.985. Reverting a
+  disagreeing match to its pre-refined position instead of dropping it: D_max 0.29-0.55
+  on the remeshed targets (the pre-refined matches include the assignment's outliers).
 Full tables: docs/results.md and the issue-4 notes.
 """
 
