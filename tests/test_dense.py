@@ -507,3 +507,7 @@ def test_spectral_transfer_on_a_permuted_copy(synthetic):
         spectral_transfer(*bases, marks, inverse[marks], queries + n, queries)
     with pytest.raises(ConfigError, match="size"):
         spectral_transfer(*bases, marks, inverse[marks], queries, queries, size=0)
+    with pytest.raises(ConfigError, match="landmark_weight"):
+        spectral_transfer(
+            *bases, marks, inverse[marks], queries, queries, landmark_weight=float("nan")
+        )

@@ -143,12 +143,17 @@ def test_threads_are_restored(shuffled_pair):
     assert torch.get_num_threads() == before
 
 
+def _line_fields():
+    """101 points on [0, 1] as one shape (target = source), 11 samples 0.1 apart:
+    ``(samples [11], distance fields [11, 101])`` (exact geodesics)."""
+    x = np.linspace(0, 1, 101)
+    samples = np.arange(0, 101, 10)
+    return samples, np.abs(x[samples][:, None] - x[None])
+
+
 def test_refinement_and_outliers_on_exact_distances():
     """Points on a line: refinement moves matches onto the true vertex, outliers get fixed."""
-    x = np.linspace(0, 1, 101)
-    dist_all = np.abs(x[:, None] - x[None])  # [N, N] on one shape (target = source)
-    samples = np.arange(0, 101, 10)  # 11 samples, spacing 0.1
-    dist = dist_all[samples]
+    samples, dist = _line_fields()
     # each source sample i matched to target sample i; refinement should keep the vertex
     sample_map = np.arange(len(samples))
     matches, cost, back = refine_matches(
@@ -171,10 +176,7 @@ def test_refinement_and_outliers_on_exact_distances():
 def test_refinement_windows_follow_the_matches():
     """A swapped pair 0.2 apart with windows of radius 0.15: pinned windows cannot reach the
     true vertices, windows that follow the matches get there in a few passes."""
-    x = np.linspace(0, 1, 101)
-    dist_all = np.abs(x[:, None] - x[None])
-    samples = np.arange(0, 101, 10)
-    dist = dist_all[samples]
+    samples, dist = _line_fields()
     sample_map = np.arange(len(samples))
     sample_map[[5, 7]] = [7, 5]
     kwargs = dict(radius_s=0.15, radius_t=0.15, scale=10.0, source_samples=samples)
@@ -193,10 +195,7 @@ def test_refinement_from_start_vertices():
     """Windows centred on given start vertices (the spectral transfer) instead of the
     assignment: two samples swapped 0.5 apart cannot travel back through windows of 0.12 in
     two passes, but come back when the start is near the truth."""
-    x = np.linspace(0, 1, 101)
-    dist_all = np.abs(x[:, None] - x[None])
-    samples = np.arange(0, 101, 10)
-    dist = dist_all[samples]
+    samples, dist = _line_fields()
     swapped = np.arange(len(samples))
     swapped[[2, 7]] = [7, 2]
     kwargs = dict(radius_s=0.12, radius_t=0.12, scale=10.0, source_samples=samples, follow=True)
@@ -216,8 +215,7 @@ def test_refinement_from_start_vertices():
 
 def test_drop_disagreements_hand_computed():
     """Target = points on a line, samples every 0.1: gaps are |a - b| exactly."""
-    x = np.linspace(0, 1, 101)
-    dist_t = np.abs(x[np.arange(0, 101, 10)][:, None] - x[None])
+    _, dist_t = _line_fields()
     matches = np.array([0, 10, 20, 30, 40, 50, 60, 70, 80, -1])
     reference = np.array([0, 13, 20, 38, 40, 50, 60, 70, 80, 90])  # gaps 0.03 and 0.08
     out, dropped = drop_disagreements(

@@ -1048,6 +1048,45 @@ class DenseMap:
     timings: dict = field(default_factory=dict)
 
 
+def _check_nonnegative(value, name: str) -> float:
+    if isinstance(value, bool) or not (
+        isinstance(value, (int, float)) and math.isfinite(value) and value >= 0
+    ):
+        raise ConfigError(f"{name} must be a number >= 0, got {value!r}")
+    return float(value)
+
+
+def _bases_and_matches(
+    evals_s, evecs_s, mass_s, evals_t, evecs_t, mass_t, source_indices, target_indices, weights
+):
+    """Both unit-area bases and the usable matched pairs (shared input checks).
+
+    Pairs with an unmatched target (``-1``) or zero weight are removed; at least 3 must
+    remain. Returns ``(ev_s, phi_s, m_s, ev_t, phi_t, m_t, src, tgt, w)``, ``w`` None when
+    ``weights`` is None.
+    """
+    ev_s, phi_s, m_s = normalize_eigenbasis(evals_s, evecs_s, mass_s)
+    ev_t, phi_t, m_t = normalize_eigenbasis(evals_t, evecs_t, mass_t)
+    check_same_device(("evecs_s", evecs_s), ("evecs_t", evecs_t))
+    device = phi_s.device
+    src = _check_indices(source_indices, "source_indices", phi_s.shape[0], device)
+    tgt = _check_indices(
+        target_indices, "target_indices", phi_t.shape[0], device, allow_unmatched=True
+    )
+    if src.numel() != tgt.numel():
+        raise TensorError(
+            f"source_indices has {src.numel()} entries but target_indices {tgt.numel()}"
+        )
+    w = _check_weights(weights, src.numel(), phi_s) if weights is not None else None
+    keep = tgt >= 0
+    if w is not None:
+        keep &= w > 0
+    if int(keep.sum()) < 3:
+        raise TensorError(f"need at least 3 matched pairs, got {int(keep.sum())}")
+    w = w[keep] if w is not None else None
+    return ev_s, phi_s, m_s, ev_t, phi_t, m_t, src[keep], tgt[keep], w
+
+
 def dense_correspondence(
     evals_s: Tensor,
     evecs_s: Tensor,
@@ -1143,30 +1182,11 @@ def dense_correspondence(
         ("final_landmark_weight", final_landmark_weight),
         ("spectral_damping", spectral_damping),
     ):
-        if isinstance(value, bool) or not (
-            isinstance(value, (int, float)) and math.isfinite(value) and value >= 0
-        ):
-            raise ConfigError(f"{name} must be a number >= 0, got {value!r}")
-    ev_s, phi_s, m_s = normalize_eigenbasis(evals_s, evecs_s, mass_s)
-    ev_t, phi_t, m_t = normalize_eigenbasis(evals_t, evecs_t, mass_t)
-    check_same_device(("evecs_s", evecs_s), ("evecs_t", evecs_t))
-    device = phi_s.device
-    src = _check_indices(source_indices, "source_indices", phi_s.shape[0], device)
-    tgt = _check_indices(
-        target_indices, "target_indices", phi_t.shape[0], device, allow_unmatched=True
+        _check_nonnegative(value, name)
+    ev_s, phi_s, m_s, ev_t, phi_t, m_t, src, tgt, w = _bases_and_matches(
+        evals_s, evecs_s, mass_s, evals_t, evecs_t, mass_t, source_indices, target_indices, weights
     )
-    if src.numel() != tgt.numel():
-        raise TensorError(
-            f"source_indices has {src.numel()} entries but target_indices {tgt.numel()}"
-        )
-    w = _check_weights(weights, src.numel(), phi_s) if weights is not None else None
-    keep = tgt >= 0
-    if w is not None:
-        keep &= w > 0
-    if int(keep.sum()) < 3:
-        raise TensorError(f"need at least 3 matched pairs, got {int(keep.sum())}")
-    src, tgt = src[keep], tgt[keep]
-    w = w[keep] if w is not None else None
+    device = phi_s.device
     available = min(phi_s.shape[1], phi_t.shape[1])
     n_t = phi_t.shape[0]
     probes = _check_size(probes, "probes")
@@ -1343,6 +1363,11 @@ def spectral_transfer(
     Returns:
         ``(forward [Q_s], backward [Q_t])`` long vertex indices on the other shape.
 
+    Raises:
+        TensorError: bad shapes, dtypes, devices, NaN, out-of-range indices, fewer than 3
+            matched pairs.
+        ConfigError: bad option values.
+
     Example:
         >>> from unispec_torch.mesh.synthetic import synthetic_pair
         >>> from unispec_torch.mesh import compute_operators
@@ -1354,21 +1379,12 @@ def spectral_transfer(
         >>> bool((fwd == marks[:10]).all() and (back == marks[:10]).all())
         True
     """
-    ev_s, phi_s, m_s = normalize_eigenbasis(evals_s, evecs_s, mass_s)
-    ev_t, phi_t, m_t = normalize_eigenbasis(evals_t, evecs_t, mass_t)
-    check_same_device(("evecs_s", evecs_s), ("evecs_t", evecs_t))
+    landmark_weight = _check_nonnegative(landmark_weight, "landmark_weight")
+    ev_s, phi_s, m_s, ev_t, phi_t, m_t, src, tgt, _ = _bases_and_matches(
+        evals_s, evecs_s, mass_s, evals_t, evecs_t, mass_t, source_indices, target_indices, None
+    )
     device = phi_s.device
     n_s, n_t = phi_s.shape[0], phi_t.shape[0]
-    src = _check_indices(source_indices, "source_indices", n_s, device)
-    tgt = _check_indices(target_indices, "target_indices", n_t, device, allow_unmatched=True)
-    if src.numel() != tgt.numel():
-        raise TensorError(
-            f"source_indices has {src.numel()} entries but target_indices {tgt.numel()}"
-        )
-    keep = tgt >= 0
-    if int(keep.sum()) < 3:
-        raise TensorError(f"need at least 3 matched pairs, got {int(keep.sum())}")
-    src, tgt = src[keep], tgt[keep]
     q_s = _check_indices(source_queries, "source_queries", n_s, device)
     q_t = _check_indices(target_queries, "target_queries", n_t, device)
     size = min(_check_size(size, "size"), phi_s.shape[1], phi_t.shape[1])
@@ -1387,7 +1403,7 @@ def spectral_transfer(
         evals_s=ev_s,
         evals_t=ev_t,
         landmarks=(src, tgt) if landmark_weight > 0 else None,
-        landmark_weight=max(float(landmark_weight), 1e-12),
+        landmark_weight=max(landmark_weight, 1e-12),
     )
     embedded_s = phi_s[:, :size] @ C
     forward = _nearest_neighbor(embedded_s[q_s], phi_t[:, :size])

@@ -541,7 +541,6 @@ def reject_outliers(
     """
     matches = np.asarray(matches, dtype=np.int64).copy()
     cost = np.asarray(cost, dtype=np.float64).copy()
-    n = len(matches)
     finite = np.isfinite(cost) & (matches >= 0)
     if finite.sum() < 3:
         return matches, cost, 0, 0, 0
@@ -571,12 +570,18 @@ def reject_outliers(
     cost[flagged[better]] = found_cost[better]
     reassigned = int(better.sum())
     still = np.nonzero((matches >= 0) & (cost > threshold))[0]
-    allowed = max(
-        0, int(np.floor((1.0 - min_matched_fraction) * n + 1e-9)) - int(np.sum(matches < 0))
-    )
-    drop = still[np.argsort(-cost[still])][:allowed]
+    dropped = _drop_worst(matches, still, cost, min_matched_fraction)
+    return matches, cost, num_outliers, reassigned, dropped
+
+
+def _drop_worst(matches, candidates, badness, min_matched_fraction) -> int:
+    """Set ``matches[candidates]`` to -1 in place, worst ``badness`` first, while at least
+    ``min_matched_fraction`` of all samples stay matched; returns how many were dropped."""
+    allowed = int(np.floor((1.0 - min_matched_fraction) * len(matches) + 1e-9))
+    allowed = max(0, allowed - int(np.sum(matches < 0)))
+    drop = candidates[np.argsort(-badness[candidates])][:allowed]
     matches[drop] = -1
-    return matches, cost, num_outliers, reassigned, int(len(drop))
+    return int(len(drop))
 
 
 def drop_disagreements(
@@ -625,12 +630,8 @@ def drop_disagreements(
     gap = np.zeros(len(matches))
     if len(both):
         gap[both] = np.abs(dist_t[:, matches[both]] - dist_t[:, reference[both]]).max(0)
-    allowed = int(np.floor((1.0 - min_matched_fraction) * len(matches) + 1e-9))
-    allowed = max(0, allowed - int(np.sum(matches < 0)))
     far = np.nonzero(gap > tolerance)[0]
-    drop = far[np.argsort(-gap[far])][:allowed]
-    matches[drop] = -1
-    return matches, int(len(drop))
+    return matches, _drop_worst(matches, far, gap, min_matched_fraction)
 
 
 # ----------------------------------------------------------------------------- matcher
@@ -916,7 +917,9 @@ class ShapeMatcher:
         # many small BLAS calls: a second (spinning) BLAS thread only costs on 2 busy cores
         with single_blas_thread():
             if cfg.refine:
-                matches, cost, source_of_target, pre = self._refine(ps, pt, hard, timings)
+                matches, cost, source_of_target, pre, pre_cost = self._refine(
+                    ps, pt, hard, matches, dist_s, dist_t, timings
+                )
                 if cfg.outliers:
                     matches, cost, num_outliers, num_reassigned, num_dropped = reject_outliers(
                         dist_s,
@@ -932,10 +935,10 @@ class ShapeMatcher:
                     matches, dropped = drop_disagreements(
                         dist_t,
                         matches,
-                        pre[0],
+                        pre,
                         tolerance=cfg.consensus_tolerance,
                         min_matched_fraction=cfg.min_matched_fraction,
-                        reference_cost=pre[1],
+                        reference_cost=pre_cost,
                         factor=cfg.outlier_factor,
                     )
                     num_outliers += dropped
@@ -970,16 +973,16 @@ class ShapeMatcher:
             config=cfg,
         )
 
-    def _refine(self, ps, pt, hard, timings):
+    def _refine(self, ps, pt, hard, assigned, dist_s, dist_t, timings):
         """Vertex refinement, optionally restarted from the spectral transfer.
 
-        Returns ``(matches, cost, source_of_target, pre)``; ``pre`` = ``(matches, cost)``
-        before the spectral restart (cost None without pre-passes), None without
-        ``spectral_refine``.
+        ``assigned``: target vertex of each source sample's assigned sample (-1 none);
+        ``dist_s``, ``dist_t``: the samples' distance fields / ``d_max``. Returns
+        ``(matches, cost, source_of_target, pre, pre_cost)``: ``pre`` are the matches before
+        the spectral restart (None without ``spectral_refine``), ``pre_cost`` their
+        consistency costs (None without pre-passes).
         """
         cfg = self.config
-        dist_s = ps.sample_distances / ps.d_max
-        dist_t = pt.sample_distances / pt.d_max
         common = dict(
             radius_s=cfg.refine_radius * ps.spacing,
             radius_t=cfg.refine_radius * pt.spacing,
@@ -992,21 +995,19 @@ class ShapeMatcher:
             out = refine_matches(
                 dist_s, dist_t, hard, pt.samples, passes=cfg.refine_passes, **common
             )
-            return (*out, None)
-        pre_cost = None
+            return (*out, None, None)
+        pre, pre_cost = assigned, None
         if cfg.pre_refine_passes > 0:
             pre, pre_cost, _ = refine_matches(
                 dist_s, dist_t, hard, pt.samples, passes=cfg.pre_refine_passes, **common
             )
-        else:
-            pre = np.where(hard >= 0, pt.samples[np.maximum(hard, 0)], -1)
         t0 = time.perf_counter()
         start = self._spectral_start(ps, pt, pre)
         timings["spectral"] = time.perf_counter() - t0
         out = refine_matches(
             dist_s, dist_t, hard, pt.samples, passes=cfg.refine_passes, start=start, **common
         )
-        return (*out, (pre, pre_cost))
+        return (*out, pre, pre_cost)
 
     def _spectral_start(self, ps, pt, matches):
         from unispec_torch.dense import spectral_transfer
