@@ -57,7 +57,11 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-from unispec_torch.dense import dense_correspondence, dense_geodesic_errors  # noqa: E402
+from unispec_torch.dense import (  # noqa: E402
+    dense_correspondence,
+    dense_geodesic_errors,
+    pair_bases,
+)
 from unispec_torch.matcher import ShapeMatcher  # noqa: E402
 from unispec_torch.mesh import (  # noqa: E402
     GeodesicSolver,
@@ -107,9 +111,7 @@ def run_dense(result, repeats: int, options: dict, matches=None, operators=None)
 
     ``operators``: ``(source, target)`` :class:`MeshOperators` to use instead of the
     matcher's (``--eigenpairs``)."""
-    op_s, op_t = operators or (result.source_operators, result.target_operators)
-    ops_s = op_s.to_torch(torch.float32)
-    ops_t = op_t.to_torch(torch.float32)
+    bases = pair_bases(*(operators or (result.source_operators, result.target_operators)))
     samples = torch.as_tensor(result.source_samples)
     matches = torch.as_tensor(result.matches if matches is None else matches)
     times, cpu, peaks = [], [], []
@@ -117,12 +119,7 @@ def run_dense(result, repeats: int, options: dict, matches=None, operators=None)
         with PeakMemory() as mem:
             t0, c0 = time.perf_counter(), time.process_time()
             dense = dense_correspondence(
-                ops_s["evals"],
-                ops_s["evecs"],
-                ops_s["mass"],
-                ops_t["evals"],
-                ops_t["evecs"],
-                ops_t["mass"],
+                *bases,
                 samples,
                 matches,
                 faces_t=result.target_mesh.faces,

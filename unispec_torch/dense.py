@@ -101,6 +101,7 @@ __all__ = [
     "dense_from_match",
     "soft_to_landmarks",
     "spectral_transfer",
+    "pair_bases",
     "dense_geodesic_errors",
 ]
 
@@ -1320,6 +1321,17 @@ def dense_correspondence(
     return result
 
 
+def pair_bases(source_operators, target_operators, dtype=torch.float32, device=None) -> tuple:
+    """The six spectral arguments of :func:`dense_correspondence` / :func:`spectral_transfer`
+    from two :class:`~unispec_torch.mesh.MeshOperators`: ``(evals_s [K], evecs_s [N_s, K],
+    mass_s [N_s], evals_t, evecs_t, mass_t)`` as ``dtype`` tensors on ``device``."""
+    bases = []
+    for operators in (source_operators, target_operators):
+        t = operators.to_torch(dtype, device)
+        bases += [t["evals"], t["evecs"], t["mass"]]
+    return tuple(bases)
+
+
 def spectral_transfer(
     evals_s: Tensor,
     evecs_s: Tensor,
@@ -1630,17 +1642,10 @@ def dense_from_match(
         options.setdefault("final_size", eigenpairs)
     if device is None:
         device = getattr(getattr(result, "config", None), "device", None) or "cpu"
-    t_s = ops[0].to_torch(dtype, device)
-    t_t = ops[1].to_torch(dtype, device)
     samples = torch.as_tensor(np.asarray(result.source_samples, dtype=np.int64), device=device)
     matches = torch.as_tensor(np.asarray(result.matches, dtype=np.int64), device=device)
     dense = dense_correspondence(
-        t_s["evals"],
-        t_s["evecs"],
-        t_s["mass"],
-        t_t["evals"],
-        t_t["evecs"],
-        t_t["mass"],
+        *pair_bases(ops[0], ops[1], dtype, device),
         samples,
         matches,
         faces_t=result.target_mesh.faces,

@@ -1010,19 +1010,12 @@ class ShapeMatcher:
         return (*out, pre, pre_cost)
 
     def _spectral_start(self, ps, pt, matches):
-        from unispec_torch.dense import spectral_transfer
+        from unispec_torch.dense import pair_bases, spectral_transfer
 
         cfg = self.config
-        ops_s = ps.operators.to_torch(torch.float32, cfg.device)
-        ops_t = pt.operators.to_torch(torch.float32, cfg.device)
         ok = matches >= 0
         forward, backward = spectral_transfer(
-            ops_s["evals"],
-            ops_s["evecs"],
-            ops_s["mass"],
-            ops_t["evals"],
-            ops_t["evecs"],
-            ops_t["mass"],
+            *pair_bases(ps.operators, pt.operators, torch.float32, cfg.device),
             torch.as_tensor(ps.samples[ok], device=cfg.device),
             torch.as_tensor(matches[ok], device=cfg.device),
             torch.as_tensor(ps.samples, device=cfg.device),
