@@ -246,6 +246,12 @@ def test_drop_disagreements_hand_computed():
         factor=3.0,
     )
     assert dropped == 1 and out[1] == -1 and out[3] == 30
+    with pytest.raises(TensorError, match="reference"):
+        drop_disagreements(dist_t, matches, reference[:5], tolerance=0.05)
+    with pytest.raises(TensorError, match="reference_cost"):
+        drop_disagreements(dist_t, matches, reference, tolerance=0.05, reference_cost=cost[:3])
+    with pytest.raises(ConfigError, match="tolerance"):
+        drop_disagreements(dist_t, matches, reference, tolerance=0.0)
 
 
 def test_real_tosca_cat_meets_the_table2_target(shared_data):

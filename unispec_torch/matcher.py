@@ -620,6 +620,17 @@ def drop_disagreements(
     """
     matches = np.asarray(matches, dtype=np.int64).copy()
     reference = np.asarray(reference, dtype=np.int64)
+    if matches.ndim != 1 or reference.shape != matches.shape:
+        raise TensorError(
+            f"matches and reference must be [n] arrays of one shape, got {matches.shape} "
+            f"and {reference.shape}"
+        )
+    if reference_cost is not None and np.shape(reference_cost) != matches.shape:
+        raise TensorError(
+            f"reference_cost must be {list(matches.shape)}, got {list(np.shape(reference_cost))}"
+        )
+    if not (np.isfinite(tolerance) and tolerance > 0):
+        raise ConfigError(f"tolerance must be a positive number, got {tolerance!r}")
     usable = (matches >= 0) & (reference >= 0)
     if reference_cost is not None:
         reference_cost = np.asarray(reference_cost, dtype=np.float64)
