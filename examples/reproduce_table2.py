@@ -59,6 +59,7 @@ VARIANTS = [
     ("ablation: signatures + refine", "default", {"assignment": "signatures"}),
     ("ablation: no spectral consensus", "default", {"spectral_refine": False}),
     ("ablation: no orientation", "default", {"use_orientation": False}),
+    ("ablation: no curvature twin test", "default", {"family_curvature_scale": None}),
 ]
 
 

@@ -7,7 +7,7 @@ import pytest
 
 from unispec_torch.anchors import (
     _choose_family,
-    disk_mean_curvature,
+    _seed_triples,
     distance_gradients,
     find_anchors,
     geodesic_field_assignment,
@@ -136,49 +136,61 @@ def test_orientation_term_tells_a_sample_from_its_mirror_twin(synthetic_frames):
     assert np.mean(out[off_plane] == mirror[off_plane]) < 0.1
 
 
-def test_disk_mean_curvature_of_a_sphere():
-    import trimesh
-
-    from unispec_torch.mesh import TriMesh, compute_operators
-
-    sphere = trimesh.creation.icosphere(subdivisions=4, radius=2.0)
-    mesh = TriMesh(sphere.vertices, sphere.faces)
-    op = compute_operators(mesh, k=4)
-    samples = np.arange(0, mesh.num_vertices, 97)
-    dist = (
-        np.arccos(np.clip(sphere.vertices[samples] @ sphere.vertices.T / 4.0, -1, 1)) * 2.0
-    )  # exact geodesics on the sphere
-    d_max = dist.max()
-    c = disk_mean_curvature(mesh.vertices, mesh.faces, op.stiffness, op.mass, dist, 0.1)
-    np.testing.assert_allclose(c, d_max / 2.0, rtol=0.05)  # H = 1 / R, times d_max
-    flipped = disk_mean_curvature(
-        mesh.vertices, mesh.faces[:, ::-1], op.stiffness, op.mass, dist, 0.1
-    )
-    np.testing.assert_allclose(flipped, -c)  # the sign follows the winding
-    with pytest.raises(TensorError):
-        disk_mean_curvature(mesh.vertices, mesh.faces, op.stiffness, op.mass, dist[:, :5], 0.1)
-
-
-def test_choose_family_prefers_the_family_that_keeps_curvature():
-    """Two families of agreeing maps; the one with lower distortion swaps the curvature."""
+def test_choose_family_lets_the_descriptor_decide_between_twins_only():
+    """Two families of agreeing maps; the one with lower distortion swaps the descriptor."""
     n = 20
     dist_t = np.abs(np.arange(n)[:, None] - np.arange(n)[None]) / n
     identity, reverse = np.arange(n), np.arange(n)[::-1].copy()
     curvature = np.linspace(-1.0, 1.0, n) ** 3
+    calls = []
+
+    def disagreement(sample_map):
+        calls.append(sample_map)
+        return float(np.abs(curvature - curvature[sample_map]).mean())
+
+    def sets(maps, distortion, agreement, mirrored=False):
+        return [((mirrored, distortion), None, None, m, 0, 0, agreement) for m in maps]
+
     shifted = np.roll(identity, 1)
-    # sorted by key: the reversed family has the lower distortion
-    grown = [((False, 0.01), None, None, m, 0, 0) for m in (reverse, reverse, identity)]
-    grown += [((False, 0.02), None, None, m, 0, 0) for m in (shifted, identity)]
-    mask, message = _choose_family(grown, dist_t, curvature, curvature, min_family=2)
-    np.testing.assert_array_equal(mask, [False, False, True, True, True])
-    assert "2 anchor families" in message
-    mask, message = _choose_family(grown[2:], dist_t, curvature, curvature, min_family=2)
-    assert mask.all() and message == ""  # one family: nothing to choose
-    # a lone oriented set beats a large mirrored family (camel 01->08)
-    lone = [((False, 0.03), None, None, identity, 0, 0)]
-    mirrored = [((True, 0.01), None, None, m, 0, 0) for m in (reverse, reverse, reverse)]
-    mask, _ = _choose_family(lone + mirrored, dist_t, curvature, curvature, min_family=2)
+    # sorted by key: the reversed family (a twin: same orientation agreement) has the lower
+    # distortion, and the descriptor overrules it
+    grown = sets((reverse, reverse), 0.01, 0.85) + sets((identity, shifted), 0.012, 0.8)
+    mask, message = _choose_family(grown, dist_t, disagreement, min_family=2)
+    np.testing.assert_array_equal(mask, [False, False, True, True])
+    assert "2 anchor families" in message and "descriptor" in message
+    # one test per family, on its lowest-distortion set
+    assert len(calls) == 2
+    np.testing.assert_array_equal(calls[0], reverse)
+    np.testing.assert_array_equal(calls[1], identity)
+    # a family with a clearly worse orientation agreement or distortion is no twin:
+    # the lowest distortion wins and nothing is tested
+    for worse in (sets((identity, shifted), 0.012, 0.6), sets((identity, shifted), 0.02, 0.85)):
+        calls.clear()
+        mask, message = _choose_family(grown[:2] + worse, dist_t, disagreement, min_family=2)
+        np.testing.assert_array_equal(mask, [True, True, False, False])
+        assert not calls and "descriptor" not in message
+    mask, message = _choose_family(grown[2:], dist_t, disagreement, min_family=2)
+    assert mask.all() and message == "" and not calls  # one family: nothing to test
+    # a lone oriented set beats a large mirrored family (camel 01->08), untested
+    lone = sets((identity,), 0.03, 0.8)
+    mirrored = sets((reverse, reverse, reverse), 0.01, 0.2, mirrored=True)
+    mask, _ = _choose_family(lone + mirrored, dist_t, disagreement, min_family=2)
     np.testing.assert_array_equal(mask, [True, False, False, False])
+    assert not calls
+
+
+def test_seed_triples_reserve_places_for_a_second_family():
+    """The best triples all induce one map; the second family, a little worse, still gets
+    ``per_family`` of the growth seeds (the remeshed michael case), a far worse one none."""
+    n = 10
+    dist_t = np.abs(np.arange(n)[:, None] - np.arange(n)[None]) / n
+    identity, reverse = np.arange(n), np.arange(n)[::-1].copy()
+    maps = np.array([identity] * 8 + [reverse] * 4 + [np.roll(identity, 5)] * 2)
+    scores = np.concatenate([np.linspace(1.0, 1.07, 8), [1.08, 1.09, 1.1, 1.11], [2.0, 2.1]])
+    seeds = _seed_triples(scores, maps, dist_t, num_grow=6, per_family=2)
+    np.testing.assert_array_equal(seeds, [0, 1, 2, 3, 8, 9])
+    assert list(_seed_triples(scores[:8], maps[:8], dist_t, 6, 2)) == list(range(6))
+    assert len(_seed_triples(np.array([]), maps[:0], dist_t, 6, 2)) == 0
 
 
 @pytest.mark.slow

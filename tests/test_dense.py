@@ -11,6 +11,7 @@ from unispec_torch.dense import (
     cell_nearest_neighbor,
     dense_correspondence,
     dense_geodesic_errors,
+    descriptor_disagreement,
     graph_nearest_neighbor,
     landmark_functional_map,
     landmark_heat_kernels,
@@ -511,3 +512,45 @@ def test_spectral_transfer_on_a_permuted_copy(synthetic):
         spectral_transfer(
             *bases, marks, inverse[marks], queries, queries, landmark_weight=float("nan")
         )
+    # forward onto a subset of candidates: the true image where it is a candidate, else a
+    # candidate; global indices either way
+    candidates = inverse[torch.arange(0, n, 2)]
+    fwd, _ = spectral_transfer(
+        *bases, marks, inverse[marks], queries, queries, size=40, forward_candidates=candidates
+    )
+    assert torch.isin(fwd, candidates).all()
+    even = queries % 2 == 0
+    assert torch.equal(perm[fwd[even]], queries[even])
+    with pytest.raises(TensorError, match="forward_candidates"):
+        spectral_transfer(
+            *bases, marks, inverse[marks], queries, queries, forward_candidates=candidates + n
+        )
+
+
+def test_descriptor_disagreement_ranks_the_true_map_first(synthetic):
+    """The permuted copy: the exact landmarks keep a descriptor (disagreement ~0), shuffled
+    landmarks do not, a negated descriptor reads ~2; bad descriptors raise."""
+    mesh, ops, perm = synthetic
+    evals_t, evecs_t, mass_t, _, inverse = _permuted_target(mesh, ops, perm)
+    bases = _pair_bases(ops, evals_t, evecs_t, mass_t)
+    n = mesh.num_vertices
+    pos = torch.as_tensor(mesh.vertices)
+    f_s = pos[:, 0] + 0.3 * pos[:, 1] ** 2  # any smooth, non-symmetric field
+    f_t = f_s[perm]  # the same field on the permuted copy
+    marks = torch.arange(0, n, 4)
+    kw = dict(num_queries=300, num_candidates=n, size=30)
+    right = descriptor_disagreement(*bases, marks, inverse[marks], f_s, f_t, **kw)
+    shuffled = inverse[marks][
+        torch.randperm(len(marks), generator=torch.Generator().manual_seed(0))
+    ]
+    wrong = descriptor_disagreement(*bases, marks, shuffled, f_s, f_t, **kw)
+    assert right < 0.01 and wrong > 0.5
+    assert descriptor_disagreement(*bases, marks, inverse[marks], f_s, -f_t, **kw) > 1.9
+    with pytest.raises(TensorError, match="descriptor_t"):
+        descriptor_disagreement(*bases, marks, inverse[marks], f_s, f_t[:-1], **kw)
+    bad = f_s.clone()
+    bad[3] = float("nan")
+    with pytest.raises(TensorError, match="NaN"):
+        descriptor_disagreement(*bases, marks, inverse[marks], bad, f_t, **kw)
+    with pytest.raises(ConfigError, match="num_queries"):
+        descriptor_disagreement(*bases, marks, inverse[marks], f_s, f_t, num_queries=0)

@@ -62,10 +62,15 @@ def test_presets_and_config_validation():
         ShapeMatcher(spatial_weight=-1.0)
     with pytest.raises(ConfigError, match="assignment_orientation_weight"):
         ShapeMatcher(assignment_orientation_weight=float("nan"))
-    with pytest.raises(ConfigError, match="anchor_curvature_radius"):
-        ShapeMatcher(anchor_curvature_radius=0.0)
-    assert ShapeMatcher(anchor_curvature_radius=None).config.anchor_curvature_radius is None
-    for bad in (dict(spectral_size=0), dict(spectral_subset=2.5), dict(pre_refine_passes=-1)):
+    with pytest.raises(ConfigError, match="family_curvature_scale"):
+        ShapeMatcher(family_curvature_scale=0.0)
+    assert ShapeMatcher(family_curvature_scale=None).config.family_curvature_scale is None
+    for bad in (
+        dict(spectral_size=0),
+        dict(spectral_subset=2.5),
+        dict(pre_refine_passes=-1),
+        dict(family_queries=0),
+    ):
         with pytest.raises(ConfigError, match=next(iter(bad))):
             ShapeMatcher(**bad)
     with pytest.raises(ConfigError, match="consensus_tolerance"):

@@ -26,13 +26,19 @@ The search (:func:`find_anchors`) works on the samples:
    nearest geodesic field to the three anchors), scored by the geodesic distortion
    ``mean |d_S(x, x') - d_T(T x, T x')|`` on the first ``num_score`` samples (OMMG10's
    criterion);
-4. the best ``num_grow`` triples are grown: the induced map (a linear assignment on the
-   geodesic field of the current anchors) proposes more anchors, taken far from the current
-   ones, locally consistent, within ``grow_tolerance * d_max`` of every anchor distance and
-   orientation-consistent with the anchor pairs; anchors whose distances disagree with the
-   rest are pruned;
+4. the best ``num_grow`` triples are grown (with a ``family_disagreement`` test, each of the
+   best few *families* of triple maps gets ``min_family`` of those places, so that a family
+   ranked just behind a dominant one is grown at all): the induced map (a linear
+   assignment on the geodesic field of the current anchors) proposes more anchors, taken
+   far from the current ones, locally consistent, within ``grow_tolerance * d_max`` of
+   every anchor distance and orientation-consistent with the anchor pairs; anchors whose
+   distances disagree with the rest are pruned;
 5. the grown set whose map has the lowest global distortion wins: the largest set
-   consistent in geodesic distances and in orientation.
+   consistent in geodesic distances and in orientation. Except for *twins*: a body turned
+   round (left/right and front/back swapped) keeps the orientation and the geodesics as
+   well as the truth. When the grown sets form several families of maps that are equally
+   good on both counts, the caller's ``family_disagreement`` (the matcher: how well the
+   map, carried to 2,000 vertices, keeps the diffused mean curvature) decides.
 
 Everything here is numpy on one pair (``[n, n]`` matrices, ``n`` about 200); distances are
 normalised by each shape's own ``d_max`` so nothing depends on units, vertex order or file
@@ -53,7 +59,6 @@ __all__ = [
     "OrientationFrames",
     "AnchorResult",
     "distance_gradients",
-    "disk_mean_curvature",
     "triple_orientation",
     "orientation_agreement",
     "orientation_disagreement",
@@ -179,73 +184,6 @@ def distance_gradients(
     normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-300)
     grad /= np.maximum(np.linalg.norm(grad, axis=2, keepdims=True), 1e-300)
     return OrientationFrames(gradients=grad, normals=normals)
-
-
-def disk_mean_curvature(
-    vertices: np.ndarray,
-    faces: np.ndarray,
-    stiffness,
-    mass: np.ndarray,
-    sample_distances: np.ndarray,
-    radius: float,
-    *,
-    vertex_indices: np.ndarray | None = None,
-) -> np.ndarray:
-    """Signed mean curvature averaged over a geodesic disk around each sample (scale-free).
-
-    ``H(v) = n_v . (L x)_v / (2 M_v)`` from the (positive semi-definite) cotangent stiffness
-    ``L`` and lumped mass ``M``, ``n_v`` the area-weighted vertex normal (``H = 1/R`` on a
-    sphere wound outwards); the descriptor of sample ``i`` is the
-    mass-weighted mean of ``H`` over ``{v : d(i, v) < radius * d_max}``, times ``d_max``
-    (``d_max`` = largest sample distance). It is rigid- and scale-invariant and nearly
-    unchanged by a pose change away from the joints, and unlike intrinsic quantities it reads
-    fine front/back detail (face, chest, toes) that a turned-round near-isometry swaps.
-
-    Args:
-        vertices: float64 ``[N, 3]``; faces: int64 ``[F, 3]`` consistently wound.
-        stiffness: sparse ``[K, K]``; mass: ``[K]`` (``K = N`` unless ``vertex_indices``
-            names the ``K`` vertices they cover, as :class:`~unispec_torch.mesh.MeshOperators`).
-        sample_distances: float64 ``[n, N]``.
-        radius: disk radius in units of ``d_max``.
-
-    Returns:
-        float64 ``[n]``.
-
-    Example:
-        >>> import numpy as np, scipy.sparse as sp
-        >>> V = np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0]]); F = np.array([[0, 1, 2]])
-        >>> D = np.linalg.norm(V[:, None] - V[None], axis=-1)
-        >>> disk_mean_curvature(V, F, sp.csr_matrix((3, 3)), np.ones(3), D, 0.5).tolist()
-        [0.0, 0.0, 0.0]
-    """
-    vertices = np.asarray(vertices, dtype=np.float64)
-    faces = np.asarray(faces, dtype=np.int64)
-    sample_distances = np.asarray(sample_distances, dtype=np.float64)
-    N = len(vertices)
-    if sample_distances.ndim != 2 or sample_distances.shape[1] != N:
-        raise TensorError(f"sample_distances must be [n, {N}], got {sample_distances.shape}")
-    idx = np.arange(N) if vertex_indices is None else np.asarray(vertex_indices, dtype=np.int64)
-    if len(mass) != len(idx) or stiffness.shape != (len(idx), len(idx)):
-        raise TensorError(
-            f"stiffness [{len(idx)}, {len(idx)}] and mass [{len(idx)}] expected, got "
-            f"{stiffness.shape} and {len(mass)}"
-        )
-    cross = np.cross(
-        vertices[faces[:, 1]] - vertices[faces[:, 0]], vertices[faces[:, 2]] - vertices[faces[:, 0]]
-    )
-    normals = np.zeros((N, 3))
-    for k in range(3):
-        np.add.at(normals, faces[:, k], cross)
-    normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-300)
-    curvature = np.zeros(N)
-    weight = np.zeros(N)
-    laplace = stiffness @ vertices[idx]
-    curvature[idx] = np.einsum("ij,ij->i", laplace, normals[idx]) / (2.0 * np.asarray(mass))
-    weight[idx] = mass
-    finite = sample_distances[np.isfinite(sample_distances)]
-    d_max = float(finite.max()) if finite.size else 1.0
-    disk = (sample_distances < radius * d_max) * weight[None, :]
-    return (disk @ curvature) / np.maximum(disk.sum(1), 1e-300) * d_max
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -416,8 +354,10 @@ def _candidate_triples(dist_s, dist_t, frames_s, frames_t, ci, cj, tolerance):
 def _score_triples(dist_s, dist_t, ci, cj, x, y, z, num_score, chunk=32):
     """Distortion of each triple's induced map (nearest 3-anchor field) on ``num_score`` samples.
 
-    The row term ``|f_S|^2`` of the squared field distance is left out: it does not move the
-    argmin. Chunks of 32 triples keep the ``[chunk, s, m]`` blocks in cache.
+    Returns ``(scores [T], maps [T, s])``: the maps are the target samples of the first
+    ``s = num_score`` source samples. The row term ``|f_S|^2`` of the squared field distance
+    is left out: it does not move the argmin. Chunks of 32 triples keep the ``[chunk, s, m]``
+    blocks in cache.
     """
     sub = np.arange(min(num_score, len(dist_s)))
     d_sub = dist_s[np.ix_(sub, sub)]
@@ -426,6 +366,7 @@ def _score_triples(dist_s, dist_t, ci, cj, x, y, z, num_score, chunk=32):
     m = len(dist_t)
     flat_t = dist_t.reshape(-1)
     scores = np.empty(len(x))
+    maps = np.empty((len(x), len(sub)), dtype=np.int64)
     for start in range(0, len(x), chunk):
         sl = slice(start, start + chunk)
         fs = np.stack([field_s[v[sl]] for v in (x, y, z)], -1)  # [c, s, 3]
@@ -434,11 +375,55 @@ def _score_triples(dist_s, dist_t, ci, cj, x, y, z, num_score, chunk=32):
         d2 *= -2.0
         d2 += (ft**2).sum(1)[:, None, :]
         mapped = d2.argmin(2)  # [c, s]
+        maps[sl] = mapped
         diff = flat_t[mapped[:, :, None] * m + mapped[:, None, :]]
         diff -= d_sub[None]
         np.abs(diff, out=diff)
         scores[sl] = diff.mean((1, 2))
-    return scores
+    return scores, maps
+
+
+def _family_labels(maps, dist_t, same):
+    """Leader clustering of sample maps: ``label[k]`` is the first earlier map whose images
+    lie within ``same * d_max`` of map ``k``'s (median over the samples), else a new label."""
+    leaders, label = [], []
+    for k, mapped in enumerate(maps):
+        for c, lead in enumerate(leaders):
+            if np.median(dist_t[mapped, maps[lead]]) < same:
+                label.append(c)
+                break
+        else:
+            leaders.append(k)
+            label.append(len(leaders) - 1)
+    return np.array(label, dtype=np.int64)
+
+
+def _seed_triples(scores, maps, dist_t, num_grow, per_family, max_families=3, ratio=1.25, same=0.1):
+    """Indices of the triples to grow: the best ``num_grow`` by score, except that each of the
+    ``max_families`` best families of triple maps (scoring within ``ratio`` of the best) gets
+    at least ``per_family`` of the places.
+
+    On the remeshed michael the 24 best triples all belong to the turned-round family; the
+    right family starts at rank 24 with a score only 8% worse. Without a reserved place it
+    is never grown, and no later test can choose it.
+    """
+    order = np.argsort(scores, kind="stable")
+    if len(order) == 0:
+        return order
+    pool = order[: 8 * num_grow]
+    pool = pool[scores[pool] <= ratio * scores[order[0]]]
+    label = _family_labels(maps[pool], dist_t, same)
+    reserved = []
+    for c in range(min(int(label.max()) + 1, max_families)):
+        reserved += list(pool[label == c][:per_family])
+    chosen = list(dict.fromkeys(reserved))[:num_grow]
+    for o in order:
+        if len(chosen) >= num_grow:
+            break
+        if o not in chosen:
+            chosen.append(o)
+    chosen = np.array(chosen, dtype=np.int64)
+    return chosen[np.argsort(scores[chosen], kind="stable")]
 
 
 def _orientation_ok(frames_s, frames_t, src, dst, i, j, min_agreement=0.8) -> bool:
@@ -545,49 +530,64 @@ def _grow(
     return source, target, proposed, rejected, sample_map
 
 
-def _choose_family(grown, dist_t, curvature_s, curvature_t, min_family, same=0.1):
-    """Group grown sets whose maps agree; keep the group whose maps best match curvature.
+def _choose_family(
+    grown, dist_t, disagreement, min_family, same=0.1, orientation_margin=0.15, distortion_ratio=1.5
+):
+    """Group grown sets whose maps agree; among equally good families, keep the one whose
+    map best keeps a descriptor.
 
-    Two sets are one family when the median target distance between their images is below
-    ``same * d_max``. A turned-round near-isometry (left/right and front/back swapped) keeps
-    orientation and can have *lower* distortion than the truth (michael), so the families
-    are told apart by the disk mean curvature: the group median over its sets of
-    ``mean_i |c_S(i) - c_T(T i)| / std(c)``, among groups of at least ``min_family`` sets
-    (smaller groups after them), mirrored groups last. Returns a boolean mask over ``grown``
-    (sorted by key) and a message when more than one family competed.
+    ``grown``: sorted ``((mirrored, distortion), src, dst, sample_map, proposed, rejected,
+    orientation agreement)`` tuples. Two sets are one family when the median target distance
+    between their images is below ``same * d_max``; each family is judged by its
+    lowest-distortion set. A turned-round near-isometry (left/right and front/back swapped)
+    keeps the orientation and the geodesics as well as the truth, and on michael even has
+    the *lower* distortion, so neither can decide between such *twins*; the descriptor can
+    (``disagreement(sample_map)``, lower is better). Twins are the oriented families within
+    ``orientation_margin`` of the best orientation agreement and ``distortion_ratio`` of
+    the lowest distortion. A family clearly worse on either is not a twin but a worse map
+    (camel 01->08: agreement 0.62 against 0.90), and ranks after them by distortion, as do
+    families of fewer than ``min_family`` sets; mirrored families come last. Returns a
+    boolean mask over ``grown`` and a message when more than one family competed.
     """
-    leaders, label = [], []
-    for g in grown:
-        for k, lead in enumerate(leaders):
-            if np.median(dist_t[g[3], grown[lead][3]]) < same:
-                label.append(k)
-                break
-        else:
-            leaders.append(len(label))
-            label.append(len(leaders) - 1)
-    label = np.array(label)
-    if len(leaders) == 1:
+    label = _family_labels([g[3] for g in grown], dist_t, same)
+    if label.max() == 0:
         return label == 0, ""
-    scale = np.concatenate([curvature_s, curvature_t]).std()
-    scale = scale if scale > 0 else 1.0
-    mismatch = np.array(
-        [
-            np.abs(curvature_s[g[3] >= 0] - curvature_t[g[3][g[3] >= 0]]).mean() / scale
-            for g in grown
-        ]
-    )
     sizes = np.bincount(label)
     small = sizes < min(min_family, sizes.max())
+    first = [int(np.nonzero(label == k)[0][0]) for k in range(len(sizes))]
+    mirrored = [
+        bool(np.mean([grown[i][0][0] for i in np.nonzero(label == k)[0]]) > 0.5)
+        for k in range(len(sizes))
+    ]
+    oriented = [k for k in range(len(sizes)) if not mirrored[k]]
+    twins = set()
+    if oriented:
+        agreement = {k: grown[first[k]][6] for k in oriented}
+        known = [a for a in agreement.values() if np.isfinite(a)]
+        best_agreement = max(known) if known else np.nan
+        best_distortion = min(grown[first[k]][0][1] for k in oriented)
+        twins = {
+            k
+            for k in oriented
+            if not small[k]
+            and grown[first[k]][0][1] <= distortion_ratio * best_distortion
+            and not agreement[k] < best_agreement - orientation_margin  # nan: no orientation
+        }
+    if len(twins) < 2:
+        twins = set()  # nothing for the descriptor to decide: the lowest distortion wins
     ranking = []
-    for k in range(len(leaders)):
-        members = label == k
-        mirrored = np.mean([grown[i][0][0] for i in np.nonzero(members)[0]]) > 0.5
-        # a mirrored family never beats an oriented one, however few sets the latter has
-        ranking.append(((bool(mirrored), bool(small[k]), float(np.median(mismatch[members]))), k))
+    for k in range(len(sizes)):
+        distortion = grown[first[k]][0][1]
+        score = float(disagreement(grown[first[k]][3])) if k in twins else np.inf
+        ranking.append(((mirrored[k], k not in twins, bool(small[k]), score, distortion), k))
     ranking.sort()
     chosen = ranking[0][1]
-    summary = ", ".join(f"{sizes[k]} sets {key[2]:.3f}" for key, k in ranking)
-    return label == chosen, f"{len(leaders)} anchor families (curvature mismatch: {summary})"
+    summary = ", ".join(
+        f"{sizes[k]} sets, distortion {key[4]:.4f}"
+        + (f", descriptor {key[3]:.3f}" if k in twins else "")
+        for key, k in ranking
+    )
+    return label == chosen, f"{len(sizes)} anchor families ({summary})"
 
 
 def find_anchors(
@@ -608,8 +608,7 @@ def find_anchors(
     grow_tolerance: float = 0.05,
     use_orientation: bool = True,
     orientation_weight: float = 0.0,
-    curvature_s: np.ndarray | None = None,
-    curvature_t: np.ndarray | None = None,
+    family_disagreement=None,
     min_family: int = 3,
 ) -> AnchorResult:
     """Orientation-consistent anchor correspondences between two sample sets.
@@ -633,11 +632,14 @@ def find_anchors(
             baseline, for ablations).
         orientation_weight: weight of the orientation term in the anchors' induced maps
             (:func:`geodesic_field_assignment`, units of ``d_max``; 0 = geodesic field only).
-        curvature_s, curvature_t: optional ``[n]`` / ``[m]`` fine-scale descriptors
-            (:func:`disk_mean_curvature`); given, the grown sets are grouped into families of
-            agreeing maps and the family whose maps best preserve the descriptor wins (then
-            the lowest distortion within it).
-        min_family: smallest group of grown sets that may compete as a family.
+        family_disagreement: optional callable ``(sample_map [n] int64) -> float``, lower =
+            better (e.g. :func:`unispec_torch.dense.descriptor_disagreement` of an extrinsic
+            descriptor); given, the best families of triples each get ``min_family`` of the
+            ``num_grow`` growth seeds, the grown sets are grouped into families of agreeing
+            maps and the family whose best map scores lowest wins (then the lowest
+            distortion within it).
+        min_family: growth seeds reserved per family, and the smallest group of grown sets
+            that may compete as a family.
 
     Returns:
         :class:`AnchorResult`.
@@ -701,12 +703,16 @@ def find_anchors(
             0,
             messages,
         )
-    scores = _score_triples(dist_s, dist_t, ci, cj, x, y, z, num_score)
+    scores, triple_maps = _score_triples(dist_s, dist_t, ci, cj, x, y, z, num_score)
+    if family_disagreement is None:
+        seeds = np.argsort(scores)[:num_grow]
+    else:
+        seeds = _seed_triples(scores, triple_maps, dist_t, num_grow, min_family)
     grow_frames = (frames_s, frames_t) if use_orientation else (None, None)
 
     def grow_all(weight):
         grown = []
-        for o in np.argsort(scores)[:num_grow]:
+        for o in seeds:
             seed_s = ci[[x[o], y[o], z[o]]]
             seed_t = cj[[x[o], y[o], z[o]]]
             src, dst, proposed, rejected, sample_map = _grow(
@@ -726,22 +732,26 @@ def find_anchors(
                 )
             distortion = map_distortion(dist_s, dist_t, sample_map)
             # a grown set that reverses most triples is a mirror map: rank it after every other
-            mirrored = use_orientation and (
+            agreement = (
                 orientation_agreement(frames_s, frames_t, sample_map, dist_s, num_triples=1000)
-                < 0.5
+                if use_orientation
+                else float("nan")
             )
-            grown.append(((bool(mirrored), distortion), src, dst, sample_map, proposed, rejected))
+            mirrored = bool(agreement < 0.5)  # False for nan
+            grown.append(
+                ((mirrored, distortion), src, dst, sample_map, proposed, rejected, agreement)
+            )
         return sorted(grown, key=lambda g: g[0])
 
     # the orientation term keeps the induced maps of near-midline seeds on the right side
     # (without it camel 01->05 grew only mirrored sets, michael only left/right-mixed ones)
     grown = grow_all(orientation_weight if use_orientation else 0.0)
-    if curvature_s is not None and curvature_t is not None:
-        family, message = _choose_family(grown, dist_t, curvature_s, curvature_t, min_family)
+    if family_disagreement is not None:
+        family, message = _choose_family(grown, dist_t, family_disagreement, min_family)
         if message:
             messages.append(message)
         grown = [g for g, f in zip(grown, family) if f]
-    (_, distortion), src, dst, sample_map, proposed, rejected = grown[0]
+    (_, distortion), src, dst, sample_map, proposed, rejected, _ = grown[0]
     return AnchorResult(
         source=src.astype(np.int64),
         target=dst.astype(np.int64),

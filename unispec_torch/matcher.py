@@ -53,7 +53,6 @@ from unispec_torch._threads import single_blas_thread, torch_threads
 from unispec_torch.anchors import (
     AnchorResult,
     OrientationFrames,
-    disk_mean_curvature,
     distance_gradients,
     find_anchors,
     orientation_agreement,
@@ -92,9 +91,11 @@ class MatcherConfig:
     Anchors: ``anchor_features``, ``anchor_candidates``, ``anchor_tolerance``,
     ``max_anchors``, ``anchor_grow`` (triples grown to full sets), ``use_orientation``,
     ``anchor_orientation_weight`` (orientation term of the anchors' induced maps, units of
-    ``d_max``), ``anchor_curvature_radius`` (disk of
-    the curvature descriptor that picks between anchor families, units of ``d_max``;
-    None = lowest distortion wins; see :func:`~unispec_torch.anchors.find_anchors`),
+    ``d_max``), ``family_curvature_scale`` (when the grown anchor sets form
+    several families of maps, each family's map is carried to ``family_queries``
+    area-sampled source vertices and the family that best keeps the mean curvature,
+    diffused over this length in units of ``d_max``, wins,
+    :func:`~unispec_torch.dense.descriptor_disagreement`; None = lowest distortion wins),
     ``assignment_orientation_weight``
     (orientation disagreement with the anchors added to the final assignment cost, which is
     divided by its mean first; 0 = off).
@@ -142,7 +143,8 @@ class MatcherConfig:
     use_orientation: bool = True
     anchor_orientation_weight: float = 0.15
     assignment_orientation_weight: float = 0.75
-    anchor_curvature_radius: float | None = 0.03
+    family_curvature_scale: float | None = 0.015
+    family_queries: int = 2000
     refine: bool = True
     refine_passes: int = 6
     refine_radius: float = 2.0
@@ -184,7 +186,7 @@ class MatcherConfig:
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
                 raise ConfigError(f"{name} must be a positive number, got {value!r}")
-        for name in ("spectral_size", "spectral_subset"):
+        for name in ("spectral_size", "spectral_subset", "family_queries"):
             check_positive_int(getattr(self, name), name)
         if isinstance(self.pre_refine_passes, bool) or not (
             isinstance(self.pre_refine_passes, (int, np.integer)) and self.pre_refine_passes >= 0
@@ -199,9 +201,9 @@ class MatcherConfig:
             value = getattr(self, name)
             if not (np.isfinite(value) and value >= 0):
                 raise ConfigError(f"{name} must be a number >= 0, got {value!r}")
-        radius = self.anchor_curvature_radius
-        if radius is not None and not (np.isfinite(radius) and radius > 0):
-            raise ConfigError(f"anchor_curvature_radius must be None or > 0, got {radius!r}")
+        scale = self.family_curvature_scale
+        if scale is not None and not (np.isfinite(scale) and scale > 0):
+            raise ConfigError(f"family_curvature_scale must be None or > 0, got {scale!r}")
         if self.sigma is not None and not (np.isfinite(self.sigma) and self.sigma > 0):
             raise ConfigError(f"sigma must be None or a positive number, got {self.sigma!r}")
 
@@ -778,24 +780,49 @@ class ShapeMatcher:
             num_grow=cfg.anchor_grow,
             use_orientation=cfg.use_orientation,
             orientation_weight=cfg.anchor_orientation_weight,
-            curvature_s=self._curvature(ps),
-            curvature_t=self._curvature(pt),
+            family_disagreement=self._family_disagreement(ps, pt),
         )
 
-    def _curvature(self, p: PreparedShape):
-        radius = self.config.anchor_curvature_radius
-        if radius is None:
+    def _family_disagreement(self, ps: PreparedShape, pt: PreparedShape):
+        """``sample_map -> float``: how badly the map breaks the diffused mean curvature
+        (None without ``family_curvature_scale``). The curvature is computed on the first
+        call only: most pairs have a single anchor family and never need it."""
+        from unispec_torch.dense import descriptor_disagreement, pair_bases
+        from unispec_torch.mesh.curvature import diffused_mean_curvature
+
+        cfg = self.config
+        if cfg.family_curvature_scale is None:
             return None
-        op = p.operators
-        return disk_mean_curvature(
-            p.mesh.vertices,
-            p.mesh.faces,
-            op.stiffness,
-            op.mass,
-            p.sample_distances,
-            radius,
-            vertex_indices=op.vertex_indices,
-        )
+        cache = {}
+
+        def disagreement(sample_map: np.ndarray) -> float:
+            if not cache:
+                cache["bases"] = pair_bases(ps.operators, pt.operators, torch.float32, cfg.device)
+                for side, p in (("s", ps), ("t", pt)):
+                    op = p.operators
+                    curvature = diffused_mean_curvature(
+                        p.mesh.vertices,
+                        p.mesh.faces,
+                        op.stiffness,
+                        op.mass,
+                        cfg.family_curvature_scale,
+                        p.d_max,
+                        vertex_indices=op.vertex_indices,
+                    )
+                    cache[side] = torch.as_tensor(curvature, dtype=torch.float32, device=cfg.device)
+            ok = sample_map >= 0
+            return descriptor_disagreement(
+                *cache["bases"],
+                torch.as_tensor(ps.samples[ok], device=cfg.device),
+                torch.as_tensor(pt.samples[sample_map[ok]], device=cfg.device),
+                cache["s"],
+                cache["t"],
+                num_queries=cfg.family_queries,
+                size=cfg.spectral_size,
+                seed=cfg.seed,
+            )
+
+        return disagreement
 
     def _penalty(self, ps, pt, anchors):
         """``[n, m]`` orientation term of the final assignment (None when off).
