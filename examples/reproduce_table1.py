@@ -354,7 +354,18 @@ def main() -> int:
     print(
         f"target: unified step (f64, wall) faster than the paper's k=4 cell: {verdict(met_paper)}"
     )
-    print(f"target: unified step (f32, CPU) faster than our k=4 search: {verdict(met_search)}")
+    # the reading: the unified *embedding* replaces the alignment search
+    met_embedding = [
+        (n, breakdown[n, torch.float32]["embedding (2n x 2n)"][1] / ours[n, 4][1])
+        for n in ARGS.sizes
+        if (n, 4) in ours
+    ]
+    ratios = ", ".join(f"n={n}: {r:.2f}x" for n, r in met_embedding)
+    print(
+        "target: unified embedding (f32, CPU) faster than our k=4 search at every size: "
+        f"{verdict(met_embedding)} [{ratios}]"
+    )
+    print(f"        unified step (f32, CPU) faster than our k=4 search: {verdict(met_search)}")
     print(f"        unified step (f32, CPU) faster than our whole JZ k=4 step: {verdict(met_step)}")
     return 0
 

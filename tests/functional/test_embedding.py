@@ -286,7 +286,8 @@ def test_lanczos_is_used_from_the_threshold_and_drops_two_trivial_modes(monkeypa
     all_evals = np.linalg.eigvalsh(np.eye(2 * n) - s[:, None] * A * s[None])
     assert (all_evals < 1e-9).sum() == 2
     np.testing.assert_allclose(evals[0].numpy(), all_evals[2:14], atol=1e-12)
-    assert calls == [(2 * n, 16)]  # Lanczos, once: dim + 4 holds both trivial modes
+    # Lanczos; the first range (dim + 1) holds one trivial mode, so it doubles once
+    assert calls == [(2 * n, 13), (2 * n, 26)]
 
 
 @pytest.mark.slow

@@ -9,6 +9,7 @@ dropped and the bottom ``d`` non-trivial ones are kept.
 
 from __future__ import annotations
 
+import math
 import warnings
 
 import numpy as np
@@ -48,6 +49,21 @@ LANCZOS_MIN_NODES = 320
 _START_SEED = 0x5EED
 
 
+class _DenseOperator(scipy.sparse.linalg.LinearOperator):
+    """A dense symmetric matrix for ARPACK with a bare ``matvec``: the generic wrapper's
+    shape checks cost about a matrix-vector product of 400 rows each, on every one of the
+    ~70 Lanczos steps (0.3 ms of 3.6 ms at 400 nodes; same results)."""
+
+    def __init__(self, matrix: np.ndarray):
+        super().__init__(matrix.dtype, matrix.shape)
+        self.matrix = matrix
+
+    def _matvec(self, x):
+        return self.matrix @ x
+
+    matvec = _matvec
+
+
 def partial_eigh(
     L: np.ndarray, count: int, method: str | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -69,13 +85,22 @@ def partial_eigh(
     with single_blas_thread():
         if method == "lanczos" and count < N // 2:
             start = np.random.default_rng(_START_SEED).standard_normal(N).astype(L.dtype)
+            # the top of c I - L (c >= every eigenvalue, Gershgorin) instead of the bottom of
+            # L: ARPACK's stopping test is relative to each Ritz value, and near 0 it asked
+            # for far more than rounding; at c = 2 (L_sym) the residuals are ~ c eps, and the
+            # solve took 20-25% fewer iterations here
+            shift = float(np.abs(L).sum(1).max())
+            flipped = -L
+            flipped.flat[:: N + 1] += shift
             try:
-                w, v = scipy.sparse.linalg.eigsh(L, k=count, which="SA", tol=0, v0=start)
+                w, v = scipy.sparse.linalg.eigsh(
+                    _DenseOperator(flipped), k=count, which="LA", tol=0, v0=start
+                )
             except scipy.sparse.linalg.ArpackNoConvergence:
                 pass
             else:
-                order = np.argsort(w)
-                return w[order], v[:, order]
+                order = np.argsort(-w)
+                return (shift - w[order]).astype(L.dtype, copy=False), v[:, order]
         return scipy.linalg.eigh(
             L, subset_by_index=[0, count - 1], driver="evr", check_finite=False
         )
@@ -88,7 +113,8 @@ def _bottom_eigenpairs(
 
     ``method`` None picks Lanczos from :data:`LANCZOS_MIN_NODES` nodes on (measured 3x
     faster in float64 and 4x in float32 than ``syevr`` for 800 nodes), else ``syevr``
-    (see :func:`partial_eigh`). The range starts at ``dim + 4`` and doubles until it holds
+    (see :func:`partial_eigh`). The range starts at ``dim + 1`` (one trivial mode: a connected
+    affinity; 20% faster than ``dim + 4`` at 400 nodes) and doubles until it holds
     every trivial mode plus ``dim``.
     """
     B, N, _ = L.shape
@@ -97,7 +123,7 @@ def _bottom_eigenpairs(
     kept_evals = torch.empty(B, dim, dtype=L.dtype)
     trivial = torch.empty(B, dtype=torch.long)
     for b in range(B):
-        count = min(dim + 4, N)
+        count = min(dim + 1, N)
         while True:
             w, v = partial_eigh(host[b], count, method)
             c = int((w < trivial_tol).sum())
@@ -252,7 +278,7 @@ def unified_spectral_embedding(
     for name, (x, mask_x, mask_y) in blocks.items():
         valid = pair_mask(mask_x, mask_y) if padded else None
         low, high = x.detach().aminmax()  # finite extremes: no NaN or inf anywhere
-        if not bool(torch.isfinite(low) & torch.isfinite(high)):
+        if not (math.isfinite(float(low)) and math.isfinite(float(high))):
             check_float(x, name, mask=valid)  # raises unless the bad values are padding
         if padded:
             x = x.masked_fill(~valid, 0.0)
