@@ -278,3 +278,28 @@ def test_real_tosca_cat_meets_the_table2_target(shared_data):
     assert figures["flip_rate"] == 0.0
     assert result.matched_fraction >= 0.9
     assert "spectral" in result.timings
+
+
+@pytest.mark.slow
+def test_real_tosca_michael_reversed_onto_a_remesh_is_not_turned_round(shared_data):
+    """michael2 -> michael1 remeshed to 5K vertices (seed 1): the anchor search finds a
+    turned-round family (left/right and front/back swapped: same orientation, lower
+    distortion) and, before the descriptor test between twin families, kept it (D_avg 0.32,
+    99 % flipped). Now: the michael Table 2 target and no flips."""
+    from scipy.spatial import cKDTree
+
+    from unispec_torch.mesh import load_mesh
+    from unispec_torch.metrics import load_symmetry_map
+    from unispec_torch.pairs import remeshed_pair_target
+
+    tosca = shared_data / "tosca"
+    source, original = load_mesh(tosca / "michael2.off"), load_mesh(tosca / "michael1.off")
+    target, gt = remeshed_pair_target(original, 5000, seed=1)
+    sym = load_symmetry_map(tosca / "michael.sym", original.num_vertices)
+    nearest_original = cKDTree(original.vertices).query(target.vertices)[1]
+    result = ShapeMatcher(num_threads=1).match(source, target)
+    assert any("descriptor" in m for m in result.anchors.messages), result.anchors.messages
+    figures = evaluate_match(result, gt, gt[sym[nearest_original]])
+    assert figures["D_avg"] <= 0.031 and figures["D_max"] <= 0.119, figures
+    assert figures["flip_rate"] == 0.0
+    assert result.matched_fraction >= 0.9
