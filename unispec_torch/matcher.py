@@ -278,6 +278,21 @@ spectral consensus (defaults spectral_refine, pre_refine_passes 3, spectral_size
   michael 0.91 -> 0.965, remeshed michael 0.915-0.96 -> 0.94-0.985. Reverting a
   disagreeing match to its pre-refined position instead of dropping it: D_max 0.29-0.55
   on the remeshed targets (the pre-refined matches include the assignment's outliers).
+twin families (defaults family_curvature_scale .015, family_queries 2000; before: a mean
+  curvature averaged over a 0.03 d_max geodesic disk at the 200 samples, compared by mean
+  absolute difference, and the 24 best triples grown): michael2 -> michael1 remeshed, seeds
+  1 / 2 / 3: 0.321 / 0.0141 / 0.312 (99-100 % flipped on 1 and 3) -> 0.0155 / 0.0141 /
+  0.0129, no flips. On seed 1 the 24 best triples were all turned round (the right family
+  from rank 24, 8 % worse), so 3 seeds are now reserved per family of triple maps. The
+  disk descriptor told the twins apart by 0.000 (0.248 / 0.248); the same curvature
+  diffused and carried to 2,000 vertices by the family's map, rank-correlated, separates
+  them by 12-85 % on every michael pair (right family lower) and 94-250 % on cat. Scale
+  .01 / .015 / .02: worst margin 0.137 / 0.151 / 0.116. Mean absolute difference instead of
+  the rank correlation: worst margin 0.01. Without the gate on twins (orientation within
+  .15, distortion within 1.5x) the descriptor overruled clearly better maps on camel 01->08
+  and 01->09 (orientation 0.86 -> 0.56 / 0.62). With it, the hard map's orientation on
+  camel 01 -> 02..10 went 0.92 0.90 0.72 0.61 0.71 0.58 0.86 0.86 0.92 -> 0.92 0.90 0.89
+  0.89 0.66 0.88 0.86 0.86 0.92. Forward TOSCA pairs: unchanged.
 Full tables: docs/results.md and the issue-4 notes.
 """
 
