@@ -65,3 +65,23 @@ def test_rejects_nan_but_ignores_padding():
 def test_every_op_validates(call):
     with pytest.raises(TensorError):
         call()
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_flush_tiny_zeroes_subnormal_range_only(dtype):
+    """Entries below eps^2 * scale become 0 on both paths (fused without gradient,
+    masked with one); larger ones, signs and the gradient of exact zeros are kept."""
+    from unispec_torch.functional._validation import flush_tiny
+
+    eps2 = torch.finfo(dtype).eps ** 2
+    x = torch.tensor([0.0, 0.1 * eps2, -0.1 * eps2, 10 * eps2, -10 * eps2, 1.0], dtype=dtype)
+    expected = torch.tensor([0.0, 0.0, 0.0, 10 * eps2, -10 * eps2, 1.0], dtype=dtype)
+    assert torch.equal(flush_tiny(x), expected)
+    assert torch.equal(flush_tiny(x, 100.0), torch.tensor([0, 0, 0, 0, 0, 1.0], dtype=dtype))
+    assert torch.equal(flush_tiny(x, torch.tensor(100.0, dtype=dtype)), flush_tiny(x, 100.0))
+    leaf = x.clone().requires_grad_(True)
+    out = flush_tiny(leaf)
+    assert torch.equal(out.detach(), expected)
+    out.sum().backward()
+    # exact zeros keep their gradient; flushed entries have none
+    assert leaf.grad.tolist() == [1.0, 0.0, 0.0, 1.0, 1.0, 1.0]
