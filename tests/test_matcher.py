@@ -93,6 +93,7 @@ def test_result_shapes(result):
     for stage in ("load", "operators", "sampling", "anchors", "correspondence", "refinement"):
         assert result.timings[stage] >= 0
     assert "anchors kept" in result.summary()
+    assert all(message in result.summary() for message in result.anchors.messages)
 
 
 def test_accuracy_on_a_shuffled_target(result, shuffled_pair):
@@ -299,6 +300,7 @@ def test_real_tosca_michael_reversed_onto_a_remesh_is_not_turned_round(shared_da
     nearest_original = cKDTree(original.vertices).query(target.vertices)[1]
     result = ShapeMatcher(num_threads=1).match(source, target)
     assert any("descriptor" in m for m in result.anchors.messages), result.anchors.messages
+    assert "descriptor" in result.summary()
     figures = evaluate_match(result, gt, gt[sym[nearest_original]])
     assert figures["D_avg"] <= 0.031 and figures["D_max"] <= 0.119, figures
     assert figures["flip_rate"] == 0.0

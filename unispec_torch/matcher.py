@@ -384,6 +384,8 @@ class MatchResult:
             f"{self.num_reassigned} re-assigned), orientation agreement {self.orientation:.2f}, "
             f"{self.timings.get('total', float('nan')):.2f} s wall, "
             f"{self.timings.get('total_cpu', float('nan')):.2f} s CPU"
+            # e.g. which anchor family won and by how much: worth seeing on every run
+            + "".join(f"; {message}" for message in a.messages)
         )
 
 
