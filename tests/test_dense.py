@@ -546,6 +546,9 @@ def test_descriptor_disagreement_ranks_the_true_map_first(synthetic):
     wrong = descriptor_disagreement(*bases, marks, shuffled, f_s, f_t, **kw)
     assert right < 0.01 and wrong > 0.5
     assert descriptor_disagreement(*bases, marks, inverse[marks], f_s, -f_t, **kw) > 1.9
+    # a constant descriptor (a flat shape's curvature) says nothing: no correlation
+    flat = torch.zeros_like(f_s)
+    assert descriptor_disagreement(*bases, marks, inverse[marks], flat, flat, **kw) == 1.0
     with pytest.raises(TensorError, match="descriptor_t"):
         descriptor_disagreement(*bases, marks, inverse[marks], f_s, f_t[:-1], **kw)
     bad = f_s.clone()

@@ -1527,7 +1527,10 @@ def descriptor_disagreement(
 
 
 def _spearman(a: Tensor, b: Tensor) -> float:
-    """Rank correlation of two ``[Q]`` tensors (0 when either is constant)."""
+    """Rank correlation of two ``[Q]`` tensors (0 when either is constant: its ranks would
+    only be the order of the ties)."""
+    if bool(a.min() == a.max()) or bool(b.min() == b.max()):
+        return 0.0
     ranks = [x.double().argsort().argsort().double() for x in (a, b)]
     ranks = [r - r.mean() for r in ranks]
     norm = float(ranks[0].norm() * ranks[1].norm())
