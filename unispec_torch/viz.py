@@ -39,6 +39,7 @@ import numpy as np
 
 from unispec_torch._checks import check_choice
 from unispec_torch.errors import ConfigError, MeshError, TensorError
+from unispec_torch.mesh.curvature import vertex_normals
 
 __all__ = [
     "canonical_frame",
@@ -144,17 +145,6 @@ def _rigid_fit(source_points: np.ndarray, target_points: np.ndarray) -> np.ndarr
     return vt.T @ np.diag([1.0, 1.0, d]) @ u.T
 
 
-def _vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """Area-weighted unit vertex normals (outward when the winding is)."""
-    cross = np.cross(
-        vertices[faces[:, 1]] - vertices[faces[:, 0]], vertices[faces[:, 2]] - vertices[faces[:, 0]]
-    )
-    normals = np.zeros_like(vertices)
-    for k in range(3):
-        np.add.at(normals, faces[:, k], cross)
-    return normals / np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-300)
-
-
 def local_orientation_agreement(
     mesh_s,
     mesh_t,
@@ -191,7 +181,7 @@ def local_orientation_agreement(
     if len(src) < 3:
         return float("nan")
     p, q = vs[src], vt[tgt]
-    n_s, n_t = _vertex_normals(vs, fs)[src], _vertex_normals(vt, ft)[tgt]
+    n_s, n_t = vertex_normals(vs, fs)[src], vertex_normals(vt, ft)[tgt]
     k = min(neighbours, len(src) - 1)
     _, nn = cKDTree(p).query(p, k=k + 1)
     i = np.repeat(np.arange(len(src)), k - 1)

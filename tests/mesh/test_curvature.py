@@ -55,6 +55,12 @@ def test_bad_input_is_rejected(sphere):
         vertex_mean_curvature(mesh.vertices, mesh.faces, op.stiffness, op.mass[:5])
     with pytest.raises(TensorError, match="vertices"):
         vertex_mean_curvature(mesh.vertices[:, :2], mesh.faces, op.stiffness, op.mass)
+    bad = mesh.vertices.copy()
+    bad[3, 1] = np.nan
+    with pytest.raises(TensorError, match="NaN"):
+        vertex_mean_curvature(bad, mesh.faces, op.stiffness, op.mass)
+    with pytest.raises(TensorError, match="faces index"):
+        vertex_mean_curvature(mesh.vertices, mesh.faces + 1, op.stiffness, op.mass)
     for scale, length in ((0.0, 1.0), (0.1, float("nan")), (-1.0, 1.0)):
         with pytest.raises(ConfigError):
             diffused_mean_curvature(mesh.vertices, mesh.faces, op.stiffness, op.mass, scale, length)

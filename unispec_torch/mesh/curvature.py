@@ -15,10 +15,11 @@ from scipy.sparse.linalg import spsolve
 
 from unispec_torch.errors import ConfigError, TensorError
 
-__all__ = ["vertex_mean_curvature", "diffused_mean_curvature"]
+__all__ = ["vertex_normals", "vertex_mean_curvature", "diffused_mean_curvature"]
 
 
-def _vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """float64 ``[N, 3]`` area-weighted unit vertex normals (outward when the winding is)."""
     cross = np.cross(
         vertices[faces[:, 1]] - vertices[faces[:, 0]], vertices[faces[:, 2]] - vertices[faces[:, 0]]
     )
@@ -53,7 +54,7 @@ def vertex_mean_curvature(
         float64 ``[K]`` (one value per operator row).
 
     Raises:
-        TensorError: inconsistent shapes.
+        TensorError: inconsistent shapes, NaN coordinates, face indices out of range.
 
     Example:
         >>> import trimesh
@@ -71,6 +72,10 @@ def vertex_mean_curvature(
         raise TensorError(
             f"vertices [N, 3] and faces [F, 3] expected, got {vertices.shape}, {faces.shape}"
         )
+    if not np.isfinite(vertices).all():
+        raise TensorError("vertices have NaN or inf coordinates")
+    if faces.size and (faces.min() < 0 or faces.max() >= len(vertices)):
+        raise TensorError(f"faces index outside [0, {len(vertices)})")
     idx = (
         np.arange(len(vertices))
         if vertex_indices is None
@@ -82,7 +87,7 @@ def vertex_mean_curvature(
             f"stiffness [{len(idx)}, {len(idx)}] and mass [{len(idx)}] expected, got "
             f"{stiffness.shape} and {mass.shape}"
         )
-    normals = _vertex_normals(vertices, faces)[idx]
+    normals = vertex_normals(vertices, faces)[idx]
     laplace = stiffness @ vertices[idx]
     return np.einsum("ij,ij->i", laplace, normals) / (2.0 * np.maximum(mass, 1e-300))
 
