@@ -109,7 +109,7 @@ def dense_correspondence(
     faces_t=None,
     initial_size: int = 20,
     final_size: int = 100,
-    step: int = 2,
+    step: int = 4,
     num_subset: int = 4000,
     commutativity: float = 0.1,
     num_times: int = 4,
@@ -147,7 +147,8 @@ def dense_correspondence(
             they polish the result by a descent along the target's edges.
         initial_size: ``k0`` of the landmark fit (clipped to about a quarter of the matches).
         final_size: ``K`` of the last ZoomOut level (clipped to the eigenpairs given).
-        step: ZoomOut size increment per level.
+        step: ZoomOut size increment per level (4 instead of 2: half the levels, the same
+            accuracy on FAUST_r, ``docs/results.md``, "Speed").
         num_subset: vertices per shape used by the ZoomOut iterations.
         commutativity, num_times, robust_iterations: :func:`landmark_functional_map`.
         bijective, coarse_assignment, orthogonal: :func:`zoomout`.

@@ -50,7 +50,7 @@ class DenseCorrespondence(nn.Module):
 _DEFAULTS = {
     "initial_size": 20,
     "final_size": 100,
-    "step": 2,
+    "step": 4,
     "num_subset": 4000,
     "commutativity": 0.1,
     "num_times": 4,

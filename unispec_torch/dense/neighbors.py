@@ -83,13 +83,22 @@ def _nearest_neighbor(
         q = query[start : start + chunk_size]
         # ||q - r||^2 = ||q||^2 - 2 q.r + ||r||^2; ||q||^2 does not change the argmin
         block = torch.addmm(ref_sq, q, ref_t, alpha=-2.0)
-        value, arg = block.min(dim=1)
+        arg = _row_argmin(block)
         index[start : start + chunk_size] = arg
         if return_distance:
+            value = block.gather(1, arg[:, None])[:, 0]
             best[start : start + chunk_size] = value + (q * q).sum(1)
     if return_distance:
         return index, best.clamp_min(0.0)
     return index
+
+
+def _row_argmin(block: Tensor) -> Tensor:
+    """``block.argmin(1)``; on the CPU through NumPy, whose row argmin is about 5x faster than
+    torch's (11 against 2 ms on a 1048 x 4000 float32 block, one thread)."""
+    if block.device.type != "cpu":
+        return block.argmin(dim=1)
+    return torch.from_numpy(block.detach().numpy().argmin(axis=1))
 
 
 def _mutual_nearest_neighbors(query: Tensor, reference: Tensor, max_block: int = MAX_BLOCK):
@@ -104,7 +113,7 @@ def _mutual_nearest_neighbors(query: Tensor, reference: Tensor, max_block: int =
     for start in range(0, n_q, chunk_size):
         q = query[start : start + chunk_size]
         block = torch.addmm(ref_sq, q, ref_t, alpha=-2.0)
-        forward[start : start + chunk_size] = block.argmin(dim=1)
+        forward[start : start + chunk_size] = _row_argmin(block)
         # the row term ||q||^2 matters for the column-wise minimum
         block.add_((q * q).sum(1, keepdim=True))
         value, arg = block.min(dim=0)

@@ -34,7 +34,11 @@ class MatcherConfig:
     anchors and the layers alike.
 
     Sampling / operators: ``num_samples`` (n per shape), ``num_eigenpairs``,
-    ``hks_num_times``, ``sampling`` (``"fps"`` or ``"importance"``), ``seed``.
+    ``hks_num_times``, ``sampling`` (``"fps"`` or ``"importance"``), ``seed``, ``geodesics``
+    (``"batched"``: FPS picks the samples on pruned edge-graph Dijkstra and their heat-method
+    distance fields come in one batched solve, the ``"scipy"`` backend of
+    :class:`~unispec_torch.mesh.GeodesicSolver`; ``"sequential"``: one potpourri3d heat solve
+    per FPS step, the fields and the choice alike).
 
     Layers: ``spatial_weight`` (``w_S``: ``sigma_S = w_S d_max``), ``sigma`` (signature kernel
     width; None = median nearest-neighbour heuristic), ``signature_weight`` (``lambda`` of
@@ -98,6 +102,7 @@ class MatcherConfig:
     hks_num_times: int = 16
     sampling: str = "fps"
     seed: int = 0
+    geodesics: str = "batched"
     spatial_weight: float = 0.05
     sigma: float | None = None
     signature_weight: float = 1.0
@@ -149,6 +154,7 @@ class MatcherConfig:
         if self.num_eigenpairs < 2:
             raise ConfigError(f"num_eigenpairs must be >= 2, got {self.num_eigenpairs}")
         check_choice(self.sampling, "sampling", ("fps", "importance"))
+        check_choice(self.geodesics, "geodesics", ("batched", "sequential"))
         check_choice(self.features, "features", ("hks", "learned"))
         check_choice(self.assignment, "assignment", ("embedding", "signatures", "slh"))
         check_choice(self.dtype, "dtype", ("float32", "float64"))

@@ -73,11 +73,13 @@ def prepare_shape(source, config: MatcherConfig) -> PreparedShape:
     with stopwatch(timings, "operators"):
         operators = compute_operators(mesh, k=min(cfg.num_eigenpairs, mesh.num_vertices - 1))
     with stopwatch(timings, "sampling"):
-        solver = GeodesicSolver(mesh)
+        batched = cfg.geodesics == "batched"
+        solver = GeodesicSolver(mesh, backend="scipy" if batched else "auto")
         sampler = farthest_point_sampling if cfg.sampling == "fps" else importance_sampling
         kwargs = {"solver": solver}
         if cfg.sampling == "fps":
             kwargs["start"] = "extremity"
+            kwargs["selection"] = "graph" if batched else "solver"
         else:
             kwargs["seed"] = cfg.seed
         samples, sample_distances = sampler(mesh, cfg.num_samples, **kwargs)

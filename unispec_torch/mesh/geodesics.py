@@ -42,7 +42,8 @@ from scipy.sparse.csgraph import dijkstra
 
 from unispec_torch.errors import ConfigError, SamplingError
 from unispec_torch.mesh.io import TriMesh, connected_components
-from unispec_torch.mesh.operators import cotangent_laplacian, factorize_symmetric
+from unispec_torch.mesh.operators import laplacian
+from unispec_torch.mesh.sparse_cholesky import SparseCholesky
 
 __all__ = ["GeodesicSolver", "geodesic_diameter", "edge_graph"]
 
@@ -51,7 +52,7 @@ logger = logging.getLogger(__name__)
 _METHODS = ("heat", "dijkstra", "exact")
 _BACKENDS = ("auto", "potpourri3d", "scipy")
 #: Sources per batch in the scipy heat backend ([batch, F, 3] gradients in memory).
-_HEAT_BATCH = 16
+_HEAT_BATCH = 32
 
 
 def edge_graph(mesh: TriMesh) -> sp.csr_matrix:
@@ -67,53 +68,63 @@ def edge_graph(mesh: TriMesh) -> sp.csr_matrix:
 
 class _ScipyHeat:
     """Heat method on the cotangent operators, both systems prefactored (block-diagonal over
-    components, so several components need no special care beyond the ``inf`` mask)."""
+    components, so several components need no special care beyond the ``inf`` mask).
+
+    Gradient and integrated divergence are sparse matrices (``G [3F, N]``, ``D = G^T A
+    [N, 3F]``), so a batch of sources is two multi-right-hand-side solves
+    (:class:`~unispec_torch.mesh.sparse_cholesky.SparseCholesky`) and two sparse products.
+    """
 
     def __init__(self, mesh: TriMesh, t_coef: float):
         vertices, faces = mesh.vertices, mesh.faces
-        stiffness, mass = cotangent_laplacian(vertices, faces)
+        # the intrinsic-Delaunay Laplacian for both solves: with the plain cotangent weights
+        # (negative on obtuse triangles) the diffused heat is not monotone and distances on
+        # michael1 came out 39% off potpourri3d's; with it, 1% (docs/results.md, "Speed")
+        stiffness, mass = laplacian(mesh, method="robust")
         h = float(np.linalg.norm(vertices[faces[:, 0]] - vertices[faces[:, 1]], axis=1).mean())
         t = t_coef * h * h
-        self.faces = faces
-        self.num_vertices = len(vertices)
+        n, f = len(vertices), len(faces)
+        self.num_vertices = n
         v = vertices[faces]
         normal = np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0])
         twice_area = np.maximum(np.linalg.norm(normal, axis=1), 1e-300)
         unit_normal = normal / twice_area[:, None]
         # gradient of the hat function of corner c: n x (opposite edge) / (2A)
-        self.hat_gradients = np.stack(
+        hat_gradients = np.stack(
             [
                 np.cross(unit_normal, v[:, (c + 2) % 3] - v[:, (c + 1) % 3]) / twice_area[:, None]
                 for c in range(3)
             ],
             axis=1,
         )  # [F, 3 corners, 3 xyz]
-        self.face_area = 0.5 * twice_area
-        corners = 3 * len(faces)
-        self.scatter = sp.csr_matrix(
-            (np.ones(corners), (faces.ravel(), np.arange(corners))),
-            shape=(len(vertices), corners),
-        )  # sums per-corner values of [F, 3] (raveled) onto vertices
+        rows = (3 * np.arange(f)[:, None, None] + np.arange(3)[None, None, :]).repeat(3, 1)
+        cols = np.broadcast_to(faces[:, :, None], (f, 3, 3))
+        self.gradient = sp.csr_matrix(
+            (hat_gradients.ravel(), (rows.ravel(), cols.ravel())), shape=(3 * f, n)
+        )  # row 3 f + x: the x component of the gradient on face f
+        self.divergence = (self.gradient.T @ sp.diags(np.repeat(0.5 * twice_area, 3))).tocsr()
         mass_matrix = sp.diags(mass)
-        self.heat_lu = factorize_symmetric(mass_matrix + t * stiffness)
-        shift = 1e-9 * float(np.max(stiffness.diagonal() / mass))
-        self.poisson_lu = factorize_symmetric(stiffness + shift * mass_matrix)
+        self.heat_solver = SparseCholesky(mass_matrix + t * stiffness)
+        # L is singular (constants): a shift far below lambda_1 ~ 4 pi / area makes it definite
+        # without screening the Poisson problem (relative to max(L_ii / m_i) it is not: one
+        # sliver triangle makes that 1e7 times larger and the distances shrink)
+        shift = 1e-8 * 4.0 * np.pi / float(mass.sum())
+        self.poisson_solver = SparseCholesky(stiffness + shift * mass_matrix)
 
     def __call__(self, sources: np.ndarray) -> np.ndarray:
         out = np.empty((len(sources), self.num_vertices))
         for start in range(0, len(sources), _HEAT_BATCH):
             batch = sources[start : start + _HEAT_BATCH]
+            columns = np.arange(len(batch))
             rhs = np.zeros((self.num_vertices, len(batch)))
-            rhs[batch, np.arange(len(batch))] = 1.0
-            heat = self.heat_lu.solve(rhs).T  # [B, N]
-            grad = np.einsum("bfc,fcx->bfx", heat[:, self.faces], self.hat_gradients)
-            norm = np.linalg.norm(grad, axis=2, keepdims=True)
+            rhs[batch, columns] = 1.0
+            heat = self.heat_solver.solve(rhs)  # [N, B]
+            grad = (self.gradient @ heat).reshape(-1, 3, len(batch))  # [F, 3, B]
+            norm = np.linalg.norm(grad, axis=1, keepdims=True)
             field = -np.divide(grad, norm, out=np.zeros_like(grad), where=norm > 0)
-            # integrated divergence: sum_f A_f grad(phi_i) . X_f
-            corner = np.einsum("fcx,bfx->bfc", self.hat_gradients, field) * self.face_area[:, None]
-            div = self.scatter @ corner.reshape(len(batch), -1).T  # [N, B]
-            phi = self.poisson_lu.solve(np.ascontiguousarray(div)).T
-            out[start : start + len(batch)] = phi - phi[np.arange(len(batch)), batch][:, None]
+            div = self.divergence @ field.reshape(-1, len(batch))  # [N, B]
+            phi = self.poisson_solver.solve(div)
+            out[start : start + len(batch)] = (phi - phi[batch, columns][None, :]).T
         return out
 
 

@@ -127,12 +127,20 @@ def farthest_point_sampling(
     solver: GeodesicSolver | None = None,
     start="extremity",
     seed: int = 0,
+    selection: str = "solver",
 ) -> tuple[np.ndarray, np.ndarray]:
     """Geodesic farthest-point sampling.
 
     ``s_0 = start``; ``s_{k+1} = argmax_v min_{i <= k} d(s_i, v)``. Vertices on components
     without a sample are at distance ``inf``, so each component is sampled once before any
     component is sampled a second time (as far as ``n`` allows).
+
+    ``selection="solver"`` takes ``d`` from ``solver``, one solve per new sample.
+    ``selection="graph"`` takes it from Dijkstra on the edge graph, each search pruned at
+    the current covering radius (a new sample only updates its own Voronoi cell), and then
+    the returned distances from ``solver`` in one batched call: the same kind of evenly spread
+    samples at a fraction of the cost with a batched solver (the ``"scipy"`` heat backend;
+    ``docs/results.md``, "Speed").
 
     Args:
         mesh: :class:`TriMesh`.
@@ -141,6 +149,7 @@ def farthest_point_sampling(
         start: ``"extremity"`` (:func:`extremity_vertex`), ``"random"`` (seeded) or a vertex
             index.
         seed: seed of ``"random"``; with the other starts the result is deterministic anyway.
+        selection: ``"solver"`` or ``"graph"``: the distances that pick the samples (above).
 
     Returns:
         ``(indices, distances)``: int64 ``[n]`` distinct vertex indices in insertion order and
@@ -167,6 +176,11 @@ def farthest_point_sampling(
     else:
         raise ConfigError(f"start must be 'extremity', 'random' or a vertex index, got {start!r}")
 
+    if selection == "graph":
+        indices = _graph_farthest_points(mesh, n, first)
+        return indices, solver.distances(indices)
+    if selection != "solver":
+        raise ConfigError(f"selection must be 'solver' or 'graph', got {selection!r}")
     indices = np.empty(n, dtype=np.int64)
     distances = np.empty((n, mesh.num_vertices))
     nearest = np.full(mesh.num_vertices, np.inf)
@@ -181,6 +195,26 @@ def farthest_point_sampling(
             # never pick a vertex twice (coincident vertices have distance 0 to a sample)
             current = int(np.argmax(np.where(chosen, -1.0, nearest)))
     return indices, distances
+
+
+def _graph_farthest_points(mesh: TriMesh, n: int, first: int) -> np.ndarray:
+    """Farthest-point order on edge-graph distances (int64 ``[n]``), every Dijkstra search
+    pruned at the covering radius: farther vertices cannot get nearer to the sample set."""
+    graph = edge_graph(mesh)
+    indices = np.empty(n, dtype=np.int64)
+    nearest = np.full(mesh.num_vertices, np.inf)
+    chosen = np.zeros(mesh.num_vertices, dtype=bool)
+    current = first
+    for i in range(n):
+        indices[i] = current
+        chosen[current] = True
+        radius = float(np.max(nearest))
+        # the graph is symmetric: directed=True skips scipy's per-call transpose
+        reached = dijkstra(graph, directed=True, indices=current, limit=radius)
+        np.minimum(nearest, reached, out=nearest)
+        if i + 1 < n:
+            current = int(np.argmax(np.where(chosen, -1.0, nearest)))
+    return indices
 
 
 def importance_sampling(
