@@ -137,3 +137,13 @@ def test_falls_back_to_scipy_when_potpourri3d_fails(sphere, monkeypatch, caplog)
     assert _mean_relative_error(d, _great_circle(sphere, [0])) < 0.02
     with pytest.raises(ValueError, match="not manifold"):
         GeodesicSolver(sphere, backend="potpourri3d")
+
+
+def test_batched_heat_agrees_with_potpourri3d_on_a_full_resolution_body(shared_data):
+    """The scipy backend uses the intrinsic-Delaunay Laplacian: on michael1 (many obtuse
+    triangles) the cotangent one gave distances 39% off potpourri3d's."""
+    mesh = load_mesh(shared_data / "tosca" / "michael1.off")
+    sources = np.random.default_rng(0).choice(mesh.num_vertices, 4, replace=False)
+    reference = GeodesicSolver(mesh).distances(sources)
+    batched = GeodesicSolver(mesh, backend="scipy").distances(sources)
+    assert np.abs(batched - reference).mean() < 0.02 * reference.mean()

@@ -17,6 +17,7 @@ from unispec_torch.mesh import (
     importance_sampling,
     load_mesh,
 )
+from unispec_torch.mesh.io import connected_components
 
 
 @pytest.fixture(scope="module")
@@ -144,3 +145,36 @@ def test_extremity_consistent_across_tosca_poses(shared_data):
     scale = d.max()
     # same point or its mirror image, up to a few percent of the diameter
     assert min(d[b], d[sym[b]]) < 0.05 * scale
+
+
+def test_fps_graph_selection_is_a_farthest_point_order(sphere, sphere_solver):
+    """selection="graph": the order is FPS on edge-graph distances, the rows the solver's."""
+    from scipy.sparse.csgraph import dijkstra
+
+    from unispec_torch.mesh.geodesics import edge_graph
+
+    idx, dist = farthest_point_sampling(
+        sphere, 30, solver=sphere_solver, start=0, selection="graph"
+    )
+    assert idx[0] == 0 and len(np.unique(idx)) == 30
+    np.testing.assert_allclose(dist, sphere_solver.distances(idx))
+    graph = dijkstra(edge_graph(sphere), directed=True, indices=idx)  # unpruned, [30, N]
+    nearest = np.minimum.accumulate(graph, axis=0)
+    for k in range(1, 30):  # every insertion is the farthest vertex on the graph metric
+        assert nearest[k - 1, idx[k]] == pytest.approx(nearest[k - 1].max())
+    # and as well spread on the surface metric as the solver's own FPS (within 15%)
+    _, heat = farthest_point_sampling(sphere, 30, solver=sphere_solver, start=0)
+    assert _covering_radii(dist)[-1] <= 1.15 * _covering_radii(heat)[-1]
+    with pytest.raises(ConfigError, match="selection"):
+        farthest_point_sampling(sphere, 3, solver=sphere_solver, selection="heat")
+
+
+def test_fps_graph_selection_on_components():
+    a = trimesh.creation.icosphere(subdivisions=2)
+    b = trimesh.creation.icosphere(subdivisions=2)
+    b.apply_translation([5.0, 0, 0])
+    mesh = load_mesh(trimesh.util.concatenate([a, b]))
+    idx, dist = farthest_point_sampling(mesh, 4, start=0, selection="graph")
+    _, labels = connected_components(mesh)
+    assert set(labels[idx[:2]]) == {0, 1}  # the second component is sampled second
+    assert np.isinf(dist[0][labels != labels[idx[0]]]).all()

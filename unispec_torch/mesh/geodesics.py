@@ -75,12 +75,17 @@ class _ScipyHeat:
     (:class:`~unispec_torch.mesh.sparse_cholesky.SparseCholesky`) and two sparse products.
     """
 
-    def __init__(self, mesh: TriMesh, t_coef: float):
+    def __init__(self, mesh: TriMesh, t_coef: float, operators=None):
         vertices, faces = mesh.vertices, mesh.faces
         # the intrinsic-Delaunay Laplacian for both solves: with the plain cotangent weights
         # (negative on obtuse triangles) the diffused heat is not monotone and distances on
         # michael1 came out 39% off potpourri3d's; with it, 1% (docs/results.md, "Speed")
-        stiffness, mass = laplacian(mesh, method="robust")
+        if operators is not None and getattr(operators, "method", None) == "robust" and len(
+            operators.mass
+        ) == len(vertices):
+            stiffness, mass = operators.stiffness, operators.mass
+        else:
+            stiffness, mass = laplacian(mesh, method="robust")
         h = float(np.linalg.norm(vertices[faces[:, 0]] - vertices[faces[:, 1]], axis=1).mean())
         t = t_coef * h * h
         n, f = len(vertices), len(faces)
@@ -120,7 +125,7 @@ class _ScipyHeat:
             rhs[batch, columns] = 1.0
             heat = self.heat_solver.solve(rhs)  # [N, B]
             grad = (self.gradient @ heat).reshape(-1, 3, len(batch))  # [F, 3, B]
-            norm = np.linalg.norm(grad, axis=1, keepdims=True)
+            norm = np.sqrt(np.einsum("fxb,fxb->fb", grad, grad))[:, None, :]
             field = -np.divide(grad, norm, out=np.zeros_like(grad), where=norm > 0)
             div = self.divergence @ field.reshape(-1, len(batch))  # [N, B]
             phi = self.poisson_solver.solve(div)
@@ -136,14 +141,22 @@ class GeodesicSolver:
         method: ``"heat"``, ``"dijkstra"`` or ``"exact"`` (see the module docstring).
         t_coef: heat-method time step factor (``t = t_coef · h²``).
         backend: heat-method backend: ``"auto"`` (potpourri3d, falling back to scipy),
-            ``"potpourri3d"`` or ``"scipy"``.
+            ``"potpourri3d"`` or ``"scipy"`` (batched: many sources cost little more than one).
+        operators: the mesh's :class:`~unispec_torch.mesh.MeshOperators` (robust Laplacian of
+            every vertex), reused by the ``"scipy"`` backend instead of rebuilding it.
 
     Attributes:
         num_components, component_labels (int64 ``[N]``), backend (the one in use).
     """
 
     def __init__(
-        self, mesh: TriMesh, *, method: str = "heat", t_coef: float = 1.0, backend: str = "auto"
+        self,
+        mesh: TriMesh,
+        *,
+        method: str = "heat",
+        t_coef: float = 1.0,
+        backend: str = "auto",
+        operators=None,
     ):
         if method not in _METHODS:
             raise ConfigError(f"unknown geodesic method {method!r}; use one of {_METHODS}")
@@ -162,7 +175,7 @@ class GeodesicSolver:
             self._graph = edge_graph(mesh)
             self.backend = "scipy"
         elif method == "heat" and backend == "scipy":
-            self._scipy = _ScipyHeat(mesh, self.t_coef)
+            self._scipy = _ScipyHeat(mesh, self.t_coef, operators)
             self.backend = "scipy"
         else:
             try:
