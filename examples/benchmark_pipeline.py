@@ -8,12 +8,12 @@ floor first and then the pipeline, ``--repeats`` times; the table gives medians 
 seconds, the stages of ``MatchResult.timings`` (both meshes summed for the per-shape stages),
 the dense step when asked, the ratio pipeline / floor and the peak resident memory.
 
-Variants: ``now`` (the defaults) and ``before`` (``geodesics="sequential"`` and the dense
-step's ZoomOut ``step=2``: the sampling and dense paths before the speed work of
-docs/results.md, "Speed").
+Variants: ``now`` (the defaults), ``batched`` (``geodesics="batched"``: graph-picked FPS and
+batched heat fields) and ``before`` (the dense step's ZoomOut ``step=2``: the dense path
+before the speed work of docs/results.md, "Speed").
 
     python examples/benchmark_pipeline.py --repeats 3
-    python examples/benchmark_pipeline.py --cases faust --variants now before
+    python examples/benchmark_pipeline.py --cases faust --variants now batched before
 """
 
 from __future__ import annotations
@@ -75,7 +75,7 @@ def _run_case(case: str, variant: str) -> dict:
     source, target, dense = CASES[case]
     paths = [DATA / source, DATA / target]
     row = {"floor": _floor(paths)}
-    overrides = {"geodesics": "sequential"} if variant == "before" else {}
+    overrides = {"geodesics": "batched"} if variant == "batched" else {}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # convergence / doubt warnings are not timed here
         start = time.perf_counter()
@@ -94,7 +94,9 @@ def _run_case(case: str, variant: str) -> dict:
 def _parse() -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--cases", nargs="+", default=list(CASES), choices=list(CASES))
-    parser.add_argument("--variants", nargs="+", default=["now"], choices=["now", "before"])
+    parser.add_argument(
+        "--variants", nargs="+", default=["now"], choices=["now", "batched", "before"]
+    )
     parser.add_argument("--repeats", type=int, default=3, help="runs per case and variant")
     parser.add_argument("--threads", type=int, default=1, help="torch and BLAS threads")
     parser.add_argument("--child", nargs=2, metavar=("CASE", "VARIANT"), help=argparse.SUPPRESS)

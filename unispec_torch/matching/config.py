@@ -35,10 +35,11 @@ class MatcherConfig:
 
     Sampling / operators: ``num_samples`` (n per shape), ``num_eigenpairs``,
     ``hks_num_times``, ``sampling`` (``"fps"`` or ``"importance"``), ``seed``, ``geodesics``
-    (``"batched"``: FPS picks the samples on pruned edge-graph Dijkstra and their heat-method
-    distance fields come in one batched solve, the ``"scipy"`` backend of
-    :class:`~unispec_torch.mesh.GeodesicSolver`; ``"sequential"``: one potpourri3d heat solve
-    per FPS step, the fields and the choice alike).
+    (``"sequential"``: one potpourri3d heat solve per FPS step, the fields and the choice
+    alike; ``"batched"``: FPS picks the samples on pruned edge-graph Dijkstra and their
+    heat-method distance fields come in one batched solve, the ``"scipy"`` backend of
+    :class:`~unispec_torch.mesh.GeodesicSolver`: 2.5x faster sampling, as good on FAUST_r,
+    worse on michael1 -> michael2, so not the default; docs/results.md, "Speed").
 
     Layers: ``spatial_weight`` (``w_S``: ``sigma_S = w_S d_max``), ``sigma`` (signature kernel
     width; None = median nearest-neighbour heuristic), ``signature_weight`` (``lambda`` of
@@ -102,7 +103,7 @@ class MatcherConfig:
     hks_num_times: int = 16
     sampling: str = "fps"
     seed: int = 0
-    geodesics: str = "batched"
+    geodesics: str = "sequential"
     spatial_weight: float = 0.05
     sigma: float | None = None
     signature_weight: float = 1.0
