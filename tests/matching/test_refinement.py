@@ -124,3 +124,32 @@ def test_drop_disagreements_hand_computed():
         drop_disagreements(dist_t, matches, reference, tolerance=0.05, reference_cost=cost[:3])
     with pytest.raises(ConfigError, match="tolerance"):
         drop_disagreements(dist_t, matches, reference, tolerance=0.0)
+
+
+def test_coarse_to_fine_windows_find_the_exhaustive_vertex(monkeypatch):
+    """Large windows (here: every window, threshold lowered) are searched on a coarse subset
+    and then by descent along the edges; on a sphere with its own distance fields (the exact
+    answer is the sample itself) it lands where the exhaustive search does."""
+    import trimesh
+
+    import unispec_torch.matching.vertex_refinement as refinement
+    from unispec_torch.mesh import GeodesicSolver, farthest_point_sampling, load_mesh
+    from unispec_torch.mesh.geodesics import edge_graph
+
+    sphere = load_mesh(trimesh.creation.icosphere(subdivisions=4))
+    samples, dist = farthest_point_sampling(sphere, 40, solver=GeodesicSolver(sphere), start=0)
+    dist = dist / dist.max()
+    sample_map = np.arange(len(samples))
+    sample_map[[3, 9]] = [9, 3]  # a wrong pair: the windows must move the matches
+    kwargs = dict(
+        radius_s=0.3, radius_t=0.3, scale=0.3, source_samples=samples, follow=True, passes=3
+    )
+    exhaustive, cost_e, _ = refine_matches(dist, dist, sample_map, samples, **kwargs)
+    monkeypatch.setattr(refinement, "COARSE_TO_FINE_ABOVE", 50)
+    monkeypatch.setattr(refinement, "COARSE_CANDIDATES", 40)
+    graph = edge_graph(sphere)
+    fine, cost_f, _ = refine_matches(
+        dist, dist, sample_map, samples, neighbors=(graph, graph), **kwargs
+    )
+    assert np.mean(fine == exhaustive) >= 0.9
+    np.testing.assert_allclose(cost_f, cost_e, atol=0.01)

@@ -109,6 +109,7 @@ def _refine(ps, pt, hard, assigned, dist_s, dist_t, timings, cfg):
         scale=cfg.refine_scale,
         source_samples=ps.samples,
         follow=cfg.refine_follow,
+        neighbors=(_one_rings(ps.mesh), _one_rings(pt.mesh)),
     )
     # the functional-map fit needs a few matched pairs (tiny or degenerate inputs)
     if not cfg.spectral_refine or int(np.sum(hard >= 0)) < 8:
@@ -126,6 +127,15 @@ def _refine(ps, pt, hard, assigned, dist_s, dist_t, timings, cfg):
         dist_s, dist_t, hard, pt.samples, passes=cfg.refine_passes, start=start, **common
     )
     return (*out, pre, pre_cost)
+
+
+def _one_rings(mesh):
+    """The mesh's CSR edge graph (rows = one-rings) for the coarse-to-fine window search, or
+    None when no window can be large enough to use it."""
+    from unispec_torch.matching.vertex_refinement import COARSE_TO_FINE_ABOVE
+    from unispec_torch.mesh.geodesics import edge_graph
+
+    return edge_graph(mesh) if mesh.num_vertices > COARSE_TO_FINE_ABOVE else None
 
 
 def spectral_start(

@@ -12,6 +12,14 @@ import numpy as np
 
 from unispec_torch.errors import TensorError
 
+#: windows with more candidates than this are searched coarse to fine when the mesh's
+#: one-rings are given (large meshes: about 2,600 candidates per window at 53K vertices,
+#: at most 904 at 5K, where the search stays exhaustive)
+COARSE_TO_FINE_ABOVE = 1500
+#: candidates of the coarse pass; the best few start a descent along the mesh edges
+COARSE_CANDIDATES = 512
+_DESCENT_STARTS = 3
+
 
 def _windows(dist, centers, radius):
     """Candidate vertices within about ``radius`` of each center vertex (-1 = none).
@@ -30,12 +38,56 @@ def _windows(dist, centers, radius):
     return out
 
 
+def _window_cost(db, vertices, da_q, w_q):
+    rows = db[vertices]
+    rows -= da_q
+    np.abs(rows, out=rows)
+    return rows @ w_q
+
+
+def _coarse_to_fine(db, da_q, w_q, cand, neighbors, inside):
+    """``(vertex, cost)``: the best of ``COARSE_CANDIDATES`` spread over the window, then a
+    steepest descent along the one-rings (inside the window) from the best few."""
+    coarse = cand[:: -(-len(cand) // COARSE_CANDIDATES)]
+    coarse_cost = _window_cost(db, coarse, da_q, w_q)
+    best, best_cost = -1, np.inf
+    for k in np.argsort(coarse_cost, kind="stable")[:_DESCENT_STARTS]:
+        v, c = int(coarse[k]), float(coarse_cost[k])
+        while True:
+            ring = neighbors.indices[neighbors.indptr[v] : neighbors.indptr[v + 1]]
+            ring = ring[inside[ring]]
+            if len(ring) == 0:
+                break
+            ring_cost = _window_cost(db, ring, da_q, w_q)
+            j = int(np.argmin(ring_cost))
+            if not ring_cost[j] < c:
+                break
+            v, c = int(ring[j]), float(ring_cost[j])
+        if c < best_cost:
+            best, best_cost = v, c
+    return best, best_cost
+
+
 def _refine_side(
-    query_dist, other_dist, ref_query_vertices, ref_other_rows, windows, weights, scale
+    query_dist,
+    other_dist,
+    ref_query_vertices,
+    ref_other_rows,
+    windows,
+    weights,
+    scale,
+    neighbors=None,
 ):
     """For each query row q: the vertex v in ``windows[q]`` (other shape) minimising
     ``sum_r w_qr |query_dist[q, ref_query_vertices[r]] - other_dist[ref_other_rows[r], v]|``
-    with ``w_qr = weights[r] exp(-(query_dist[q, ref]/scale)^2 / 2)`` (normalised)."""
+    with ``w_qr = weights[r] exp(-(query_dist[q, ref]/scale)^2 / 2)`` (normalised).
+
+    ``neighbors``: the other shape's ``[N_other, N_other]`` CSR edge graph
+    (:func:`~unispec_torch.mesh.geodesics.edge_graph`, its rows are the one-rings); with it,
+    windows above
+    ``COARSE_TO_FINE_ABOVE`` candidates are searched by :func:`_coarse_to_fine` (the cost is
+    smooth over the surface; exhaustive search of such windows was 9.3 of the 11.5 s
+    refinement on michael, docs/results.md, "Speed")."""
     nq = len(windows)
     out = np.full(nq, -1, dtype=np.int64)
     cost = np.full(nq, np.inf)
@@ -46,14 +98,18 @@ def _refine_side(
     db = np.ascontiguousarray(other_dist[ref_other_rows].T, dtype=np.float32)
     w = weights.astype(np.float32) * np.exp(-0.5 * (da / scale) ** 2)  # [nq, R]
     total = w.sum(1)
+    inside = None if neighbors is None else np.zeros(len(db), dtype=bool)
     for q in range(nq):
         cand = windows[q]
         if cand is None or len(cand) == 0 or not total[q] > 0:
             continue
-        rows = db[cand]
-        rows -= da[q]
-        np.abs(rows, out=rows)
-        c = rows @ w[q]
+        if inside is not None and len(cand) > COARSE_TO_FINE_ABOVE:
+            inside[cand] = True
+            out[q], best = _coarse_to_fine(db, da[q], w[q], cand, neighbors, inside)
+            inside[cand] = False
+            cost[q] = best / float(total[q])
+            continue
+        c = _window_cost(db, cand, da[q], w[q])
         k = int(np.argmin(c))
         out[q] = cand[k]
         cost[q] = float(c[k]) / float(total[q])
@@ -74,6 +130,7 @@ def refine_matches(
     source_samples: np.ndarray | None = None,
     follow: bool = False,
     start: tuple[np.ndarray, np.ndarray] | None = None,
+    neighbors: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Move each match to the target vertex that best agrees with the other matches.
 
@@ -105,6 +162,9 @@ def refine_matches(
             sample [m])`` (-1: none) where the first pass's windows are centred instead of
             the assigned samples (and ``sample_map``'s pairs), e.g. from
             :func:`unispec_torch.dense.spectral_transfer`.
+        neighbors: optional ``(source, target)`` CSR edge graphs
+            (:func:`~unispec_torch.mesh.geodesics.edge_graph`; None for a side: exhaustive):
+            large windows are then searched coarse to fine instead of exhaustively.
 
     Returns:
         ``(matches [n] target vertex or -1, cost [n], source_vertex_of_target [m] or -1)``.
@@ -137,18 +197,19 @@ def refine_matches(
         )
     windows_s = _windows(dist_s, source_of_target, radius_s)
     windows_t = _windows(dist_t, current, radius_t)
+    rings_s, rings_t = (None, None) if neighbors is None else neighbors
     cost = np.full(n, np.inf)
     passes = max(1, passes)
     for step in range(passes):
         # target sample j -> source vertex; references: (target vertex t_i, source sample i)
         matched = np.nonzero(current >= 0)[0]
         u, _ = _refine_side(
-            dist_t, dist_s, current[matched], matched, windows_s, rel[matched], scale
+            dist_t, dist_s, current[matched], matched, windows_s, rel[matched], scale, rings_s
         )
         source_of_target = u
         refs = np.nonzero(u >= 0)[0]
         ref_w = np.where(inverse[refs] >= 0, rel[np.maximum(inverse[refs], 0)], 0.0)
-        v, cost = _refine_side(dist_s, dist_t, u[refs], refs, windows_t, ref_w, scale)
+        v, cost = _refine_side(dist_s, dist_t, u[refs], refs, windows_t, ref_w, scale, rings_t)
         current = v
         if follow and step < passes - 1:
             windows_s = _windows(dist_s, source_of_target, radius_s)
