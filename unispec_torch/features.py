@@ -256,6 +256,12 @@ class LearnedFeatureCorrespondence(nn.Module):
 
     def forward(self, batch):
         source, target = batch.source, batch.target
+        for label, side in (("source", source), ("target", target)):
+            if side.sample_dist is None:
+                raise TensorError(
+                    f"the batch's {label} has no sample_dist (the samples' pairwise "
+                    f"geodesics): preprocess with SampleGeodesics"
+                )
         features_s, features_t = self.sample_features(source), self.sample_features(target)
         if self.field_weight is not None:
             from unispec_torch.functional import combine_signature_pair

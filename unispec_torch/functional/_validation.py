@@ -62,6 +62,8 @@ def check_float(
 
 def check_shape(x: Tensor, name: str, shape: Sequence[int | None]) -> None:
     """Check ``x.shape`` against ``shape`` (``None`` = any size)."""
+    if not isinstance(x, Tensor):
+        raise TensorError(f"{name} must be a torch.Tensor, got {type(x).__name__}")
     ok = x.dim() == len(shape) and all(s is None or s == t for s, t in zip(shape, x.shape))
     if not ok:
         want = "[" + ", ".join("*" if s is None else str(s) for s in shape) + "]"

@@ -9,6 +9,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
+from unispec_torch.errors import TensorError
 from unispec_torch.functional._validation import (
     check_int,
     check_mask,
@@ -106,8 +107,19 @@ def unified_spectral_correspondence(
     )
     B, n, _ = features_s.shape
     m = features_t.shape[1]
-    check_shape(dist_s, "dist_s", (B, n, n))
-    check_shape(dist_t, "dist_t", (B, m, m))
+    for name, dist, rows, side in (
+        ("dist_s", dist_s, n, "features_s"),
+        ("dist_t", dist_t, m, "features_t"),
+    ):
+        square = isinstance(dist, Tensor) and dist.dim() == 3 and dist.shape[1] == dist.shape[2]
+        if square and dist.shape[0] == B and dist.shape[1] != rows:
+            # the usual mistake: per-vertex features where per-sample ones belong
+            raise TensorError(
+                f"{side} has {rows} rows but {name} is [{B}, {dist.shape[1]}, {dist.shape[2]}]: "
+                f"the features must be per sample (one row per row of {name}); gather them "
+                f"at the samples first"
+            )
+        check_shape(dist, name, (B, rows, rows))
     mask_s = check_mask(mask_s, "mask_s", B, n, features_s.device)
     dim = check_int(dim, "dim")  # before any work: 2.5 would fail in the eigensolver
     temperature = check_number(temperature, "temperature")
