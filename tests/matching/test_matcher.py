@@ -153,3 +153,38 @@ def test_real_tosca_michael_reversed_onto_a_remesh_is_not_turned_round(shared_da
     assert figures["D_avg"] <= 0.031 and figures["D_max"] <= 0.119, figures
     assert figures["flip_rate"] == 0.0
     assert result.matched_fraction >= 0.9
+
+
+def test_meshes_prepared_in_parallel_give_the_same_match(shuffled_pair, result):
+    """prepare_workers=2 forks one process per mesh; the match is the serial one exactly."""
+    source, target, _, _ = shuffled_pair
+    parallel = ShapeMatcher(num_samples=N_SAMPLES, num_eigenpairs=40, prepare_workers=2)
+    other = parallel.match(source, target)
+    np.testing.assert_array_equal(other.matches, result.matches)
+    np.testing.assert_array_equal(other.source_samples, result.source_samples)
+
+
+def test_parallel_prepare_raises_the_childrens_errors_and_warnings(shuffled_pair):
+    import warnings
+
+    import trimesh
+
+    from unispec_torch.matching import prepare_shapes
+    from unispec_torch.matching.config import MatcherConfig
+    from unispec_torch.mesh import MeshRepairWarning
+
+    source, _, _, _ = shuffled_pair
+    config = MatcherConfig(num_samples=N_SAMPLES, num_eigenpairs=20)
+    with pytest.raises(SamplingError, match="fewer than num_samples"):
+        prepare_shapes([source, trimesh.creation.box()], config, workers=2)
+    sphere = trimesh.creation.icosphere(subdivisions=3)
+    soup = trimesh.Trimesh(  # every triangle its own vertices: welded, with a warning
+        sphere.vertices[sphere.faces].reshape(-1, 3),
+        np.arange(3 * len(sphere.faces)).reshape(-1, 3),
+        process=False,
+    )
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        shapes = prepare_shapes([soup, source], config, workers=2)
+    assert [s.mesh.num_vertices for s in shapes] == [642, source.num_vertices]
+    assert any(issubclass(w.category, MeshRepairWarning) for w in caught)

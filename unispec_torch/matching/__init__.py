@@ -41,7 +41,7 @@ from unispec_torch.matching.orientation import (
     triple_orientation,
 )
 from unispec_torch.matching.outliers import drop_disagreements, reject_outliers
-from unispec_torch.matching.prepare import prepare_shape
+from unispec_torch.matching.prepare import prepare_shape, prepare_shapes
 from unispec_torch.matching.refinement import refine_and_reject, spectral_start
 from unispec_torch.matching.stages import (
     AnchoredPair,
@@ -62,6 +62,7 @@ __all__ = [
     "RefinedMatches",
     "MatchResult",
     "prepare_shape",
+    "prepare_shapes",
     "anchor_pair",
     "correspond",
     "pair_features",

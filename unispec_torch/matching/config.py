@@ -90,7 +90,10 @@ class MatcherConfig:
     computed on demand).
 
     Execution: ``device``, ``dtype`` (``"float64"`` or ``"float32"``), ``num_threads``
-    (torch intra-op threads; None = leave as is).
+    (torch intra-op threads; None = leave as is), ``prepare_workers`` (2: the two meshes of a
+    match are prepared in forked processes at once, :func:`~unispec_torch.matching.prepare.
+    prepare_shapes`; 1 = here, one after the other; keep 1 inside worker processes that
+    already fill the cores, e.g. ``benchmark --workers``).
 
     Why each default: ``docs/results.md``, section "Why the defaults: every constant of
     ``MatcherConfig``" (one row per field, with the measurement that chose it or "not swept").
@@ -144,12 +147,14 @@ class MatcherConfig:
     device: str = "cpu"
     dtype: str = "float64"
     num_threads: int | None = None
+    prepare_workers: int = 1
 
     def __post_init__(self):
         check_field_types(self)  # first: num_samples="60" must not reach the comparisons
         check_device(self.device)
         if self.num_threads is not None:
             check_positive_int(self.num_threads, "num_threads")
+        check_positive_int(self.prepare_workers, "prepare_workers")
         if self.num_samples < 3:
             raise ConfigError(f"num_samples must be >= 3, got {self.num_samples}")
         if self.num_eigenpairs < 2:

@@ -26,7 +26,7 @@ from unispec_torch.matching.anchoring import anchor_pair
 from unispec_torch.matching.anchors import AnchorResult
 from unispec_torch.matching.config import PRESETS, MatcherConfig
 from unispec_torch.matching.correspond import correspond, pair_features
-from unispec_torch.matching.prepare import prepare_shape
+from unispec_torch.matching.prepare import prepare_shape, prepare_shapes
 from unispec_torch.matching.refinement import refine_and_reject
 from unispec_torch.matching.stages import MatchResult, PreparedShape
 
@@ -72,8 +72,13 @@ class ShapeMatcher:
     def _anchored(self, source, target):
         """Stages 1 and 2 (a :class:`PreparedShape` is reused as is); the clock starts here."""
         clock = start_clock()
-        ps = source if isinstance(source, PreparedShape) else self.prepare(source)
-        pt = target if isinstance(target, PreparedShape) else self.prepare(target)
+        if self.config.prepare_workers > 1 and not isinstance(source, PreparedShape) and not (
+            isinstance(target, PreparedShape)
+        ):
+            ps, pt = prepare_shapes([source, target], self.config, workers=2)
+        else:
+            ps = source if isinstance(source, PreparedShape) else self.prepare(source)
+            pt = target if isinstance(target, PreparedShape) else self.prepare(target)
         return anchor_pair(ps, pt, self.config, clock=clock)
 
     def match(self, source, target) -> MatchResult:

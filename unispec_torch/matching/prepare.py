@@ -12,10 +12,14 @@ times in ``PreparedShape.timings``):
 4. ``signatures``: scaled log-HKS at the samples (on the unit-area spectrum) and the
    orientation frames (:func:`~unispec_torch.matching.orientation.distance_gradients`).
 
-Nothing relies on vertex order or names: the samples are computed on each mesh alone.
+Nothing relies on vertex order or names: the samples are computed on each mesh alone, so
+:func:`prepare_shapes` can prepare several meshes in forked processes at once.
 """
 
 from __future__ import annotations
+
+import multiprocessing
+import warnings
 
 import numpy as np
 import torch
@@ -140,3 +144,52 @@ def _learned_signatures(mesh, samples: np.ndarray, cfg) -> np.ndarray:
         _MODELS[key] = load_model(cfg.weights, device=cfg.device)
     features = learned_features(_MODELS[key], mesh, device=cfg.device)
     return features[torch.as_tensor(samples, device=features.device)].double().cpu().numpy()
+
+
+def prepare_shapes(sources, config: MatcherConfig, *, workers: int = 1) -> list[PreparedShape]:
+    """:func:`prepare_shape` of every source, ``workers`` meshes at a time.
+
+    With ``workers > 1`` (the ``fork`` start method, Linux, and ``config.device="cpu"``) each
+    mesh is prepared in a forked process with one torch and one BLAS thread; the results come
+    back pickled and the warnings a child raised (repairs, mesh quality) are raised again
+    here, in order. Errors are raised as in the serial path. Otherwise, or for a single
+    source, the meshes are prepared here one after another.
+
+    Returns:
+        list of :class:`~unispec_torch.matching.stages.PreparedShape`, in the order given.
+    """
+    sources = list(sources)
+    serial = workers <= 1 or len(sources) < 2 or str(config.device) != "cpu"
+    # a forked child cannot use its parent's CUDA context; without fork (macOS, Windows) the
+    # children would re-import everything, which costs more than it saves
+    if serial or "fork" not in multiprocessing.get_all_start_methods():
+        return [prepare_shape(source, config) for source in sources]
+    context = multiprocessing.get_context("fork")
+    with context.Pool(min(int(workers), len(sources)), initializer=_one_thread) as pool:
+        outcomes = pool.starmap(_prepare_recording, [(source, config) for source in sources])
+    shapes = []
+    for shape, caught, error in outcomes:
+        for category, message in caught:
+            warnings.warn(message, category, stacklevel=3)
+        if error is not None:
+            raise error
+        shapes.append(shape)
+    return shapes
+
+
+def _one_thread() -> None:
+    from unispec_torch._threads import single_blas_thread
+
+    torch.set_num_threads(1)
+    single_blas_thread().__enter__()  # for the life of the worker
+
+
+def _prepare_recording(source, config):
+    """``(shape or None, [(category, message)], error or None)`` of one mesh, in a worker."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            shape, error = prepare_shape(source, config), None
+        except UnispecError as exc:
+            shape, error = None, exc
+    return shape, [(w.category, str(w.message)) for w in caught], error
