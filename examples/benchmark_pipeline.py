@@ -9,8 +9,9 @@ seconds, the stages of ``MatchResult.timings`` (both meshes summed for the per-s
 the dense step when asked, the ratio pipeline / floor and the peak resident memory.
 
 Variants: ``now`` (the defaults), ``batched`` (``geodesics="batched"``: graph-picked FPS and
-batched heat fields) and ``before`` (the dense step's ZoomOut ``step=2``: the dense path
-before the speed work of docs/results.md, "Speed").
+batched heat fields), ``parallel`` (``prepare_workers=2``: the two meshes prepared in forked
+processes at once; the floor stays serial), ``fast`` (both) and ``before`` (the dense step's
+ZoomOut ``step=2``: the dense path before the speed work of docs/results.md, "Speed").
 
     python examples/benchmark_pipeline.py --repeats 3
     python examples/benchmark_pipeline.py --cases faust --variants now batched before
@@ -75,7 +76,13 @@ def _run_case(case: str, variant: str) -> dict:
     source, target, dense = CASES[case]
     paths = [DATA / source, DATA / target]
     row = {"floor": _floor(paths)}
-    overrides = {"geodesics": "batched"} if variant == "batched" else {}
+    overrides = {
+        "now": {},
+        "batched": {"geodesics": "batched"},
+        "parallel": {"prepare_workers": 2},
+        "fast": {"geodesics": "batched", "prepare_workers": 2},
+        "before": {},
+    }[variant]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # convergence / doubt warnings are not timed here
         start = time.perf_counter()
@@ -95,7 +102,10 @@ def _parse() -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--cases", nargs="+", default=list(CASES), choices=list(CASES))
     parser.add_argument(
-        "--variants", nargs="+", default=["now"], choices=["now", "batched", "before"]
+        "--variants",
+        nargs="+",
+        default=["now"],
+        choices=["now", "batched", "parallel", "fast", "before"],
     )
     parser.add_argument("--repeats", type=int, default=3, help="runs per case and variant")
     parser.add_argument("--threads", type=int, default=1, help="torch and BLAS threads")
