@@ -237,6 +237,9 @@ def _run_match(args) -> int:
         seed=args.seed,
         device=args.device,
         num_threads=args.threads,
+        # one pair, nothing else running: the two meshes are prepared on two cores at once
+        # (michael1 -> michael2: 36 -> 29 s, docs/results.md, "Speed")
+        prepare_workers=2 if (os.cpu_count() or 1) >= 2 else 1,
         **({"weights": args.weights} if args.weights is not None else {}),
     )
     source = load_mesh(args.source)
