@@ -10,7 +10,7 @@ import pytest
 
 from unispec_torch.errors import ConfigError
 from unispec_torch.matching import MatcherConfig
-from unispec_torch.matching.quality import assess_match
+from unispec_torch.matching.quality import MatchQuality, assess_match
 
 
 class _Descriptor:
@@ -95,3 +95,22 @@ def test_learned_preset_runs_the_shipped_features():
     assert (result.matches >= 0).mean() > 0.8
     with pytest.raises(ConfigError, match="features"):
         ShapeMatcher(features="wks")
+
+
+@pytest.mark.parametrize(
+    "ours, theirs, expected",
+    [
+        ((0.911, 0.89), (0.911, 0.87), (False, False)),  # FAUST_r 005 -> 015: a tie, kept
+        ((0.942, 0.858), (0.924, 0.907), (False, False)),  # turned round, better oriented
+        ((0.539, 0.733), (0.712, 0.812), (True, True)),  # cat1 -> cat6: curvature decides
+        ((0.601, 0.660), (0.660, 0.865), (True, False)),  # cat3 -> cat7: orientation decides
+        ((0.660, 0.660), (0.601, 0.865), (False, False)),  # orientation alone never does
+    ],
+)
+def test_runner_up_rule(ours, theirs, expected):
+    from unispec_torch.matching.matcher import prefer_runner_up
+
+    def quality(agreement, orientation):
+        return MatchQuality(math.nan, 2, agreement, orientation, 1.0)
+
+    assert prefer_runner_up(quality(*ours), quality(*theirs), MatcherConfig()) == expected

@@ -83,7 +83,9 @@ class MatcherConfig:
     the final map's curvature rank correlation is below ``doubt_descriptor_agreement``, or
     its orientation agreement below ``doubt_orientation``. A twin margin below
     ``second_opinion_margin`` carries the runner-up twin family through stages 3-4 too, and
-    the final map with the higher curvature agreement wins (0 = never).
+    the runner-up's final map wins when its curvature agreement is clearly higher, or higher
+    and its orientation agreement above the winner's by ``second_opinion_orientation``
+    (0 = never).
 
     Dense step (:func:`~unispec_torch.dense.dense_from_match`): ``dense_eigenpairs``
     eigenpairs per mesh for ZoomOut (None = the matcher's ``num_eigenpairs``; more are
@@ -143,6 +145,7 @@ class MatcherConfig:
     doubt_descriptor_agreement: float = 0.6
     doubt_orientation: float = 0.6
     second_opinion_margin: float = 0.25
+    second_opinion_orientation: float = 0.1
     dense_eigenpairs: int | None = 100
     device: str = "cpu"
     dtype: str = "float64"
@@ -200,6 +203,7 @@ class MatcherConfig:
             "doubt_descriptor_agreement",
             "doubt_orientation",
             "second_opinion_margin",
+            "second_opinion_orientation",
         ):
             value = getattr(self, name)
             if isinstance(value, bool) or not (

@@ -121,11 +121,8 @@ class ShapeMatcher:
             refined = refine_and_reject(other, assignment, cfg)
         rival = MatchResult.from_stages(other, assignment, refined, cfg)
         ours, theirs = result.quality.descriptor_agreement, rival.quality.descriptor_agreement
-        # the runner-up must win clearly: on people both refined twins often keep the
-        # curvature equally well (FAUST_r 005 -> 015: 0.911 against 0.911, and the
-        # runner-up was the turned-round map)
-        decisive = abs(theirs - ours) > cfg.doubt_twin_margin * max(ours, theirs)
-        winner = rival if decisive and theirs > ours else result
+        better, decisive = prefer_runner_up(result.quality, rival.quality, cfg)
+        winner = rival if better else result
         winner.timings["second_opinion"] = other.timings["second_opinion"]
         winner.timings["total"] = rival.timings["total"]
         kept = "runner-up" if winner is rival else "anchor winner"
@@ -134,9 +131,9 @@ class ShapeMatcher:
             f"{theirs:.3f} (runner-up twin), {kept} kept"
         )
         winner.anchors.messages.append(winner.quality.second_opinion)
-        if decisive:
-            # the final maps disagree clearly on the descriptor: the close anchor test is
-            # settled, no longer a reason for doubt
+        if decisive or winner is rival:
+            # the final maps disagree clearly on the descriptor (or orientation chose): the
+            # close anchor test is settled, no longer a reason for doubt
             winner.quality.reasons = [r for r in winner.quality.reasons if "twin" not in r]
             winner.quality.doubtful = bool(winner.quality.reasons)
         return winner
@@ -167,6 +164,24 @@ class ShapeMatcher:
                 result = MatchResult.from_stages(pair, assignment, refined, cfg)
                 results.append(_warn_if_doubtful(self._second_opinion(pair, result)))
             return results
+
+
+def prefer_runner_up(ours, theirs, config: MatcherConfig) -> tuple[bool, bool]:
+    """``(runner-up wins, curvature decisive)`` between the final maps of the anchor winner
+    (``ours``) and the runner-up twin (``theirs``), two
+    :class:`~unispec_torch.matching.quality.MatchQuality`.
+
+    The runner-up must keep the mean curvature better, and either clearly (relative gap above
+    ``doubt_twin_margin``: on people both refined twins often keep it equally well, FAUST_r
+    005 -> 015: 0.911 against 0.911, and the runner-up was the turned-round map) or with an
+    orientation agreement higher by ``second_opinion_orientation``: a turned-round body keeps
+    its orientation (FAUST_r runner-ups within +0.05), a partly mirrored map does not (TOSCA_r
+    cat3 -> cat7: 0.66 against 0.86, 23 -> 3 x100; docs/results.md).
+    """
+    a, b = ours.descriptor_agreement, theirs.descriptor_agreement
+    decisive = abs(b - a) > config.doubt_twin_margin * max(a, b)
+    oriented = theirs.orientation - ours.orientation > config.second_opinion_orientation
+    return bool(b > a and (decisive or oriented)), bool(decisive)
 
 
 def _warn_if_doubtful(result: MatchResult) -> MatchResult:
