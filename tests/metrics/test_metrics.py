@@ -217,7 +217,7 @@ def test_load_symmetry_map(tmp_path):
     bad.write_text("1\nabc\n")
     with pytest.raises(MeshFileError, match="cannot read"):
         load_symmetry_map(bad)
-    with pytest.raises(MeshFileError, match="not found"):
+    with pytest.raises(MeshFileError, match="does not exist"):
         load_symmetry_map(tmp_path / "missing.sym")
 
 

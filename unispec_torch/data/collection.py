@@ -46,6 +46,7 @@ import numpy as np
 
 from unispec_torch._checks import check_choice
 from unispec_torch.errors import MeshFileError
+from unispec_torch.metrics.ground_truth import read_index_file
 
 __all__ = ["ShapeCollection", "CollectionPair", "read_pair_list", "mesh_file_vertex_count"]
 
@@ -119,18 +120,6 @@ def mesh_file_vertex_count(path: Path) -> int | None:
         return int(tokens[0])
     except (IndexError, ValueError):
         return None
-
-
-def _read_integers(path: Path) -> np.ndarray:
-    try:
-        values = np.loadtxt(path, dtype=np.float64, ndmin=1).reshape(-1)
-    except ValueError as exc:
-        raise MeshFileError(f"{path}: not one integer per line ({exc})") from exc
-    if values.size == 0:
-        raise MeshFileError(f"{path} is empty")
-    if not np.isfinite(values).all() or (values != np.round(values)).any():
-        raise MeshFileError(f"{path} must hold integers, one per line")
-    return values.astype(np.int64)
 
 
 def _shape_class(name: str) -> str:
@@ -247,7 +236,7 @@ class ShapeCollection(Sequence):
                 raise MeshFileError(
                     f"ground truth {path} missing for mesh {name} (looked in {self.corres})"
                 )
-        values = _read_integers(path)
+        values = read_index_file(path)
         base = self._base
         if base is None:
             base = 0 if values.min() == 0 else 1

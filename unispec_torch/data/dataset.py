@@ -65,26 +65,12 @@ from unispec_torch._checks import check_choice
 from unispec_torch.data.pair import PairData
 from unispec_torch.data.preprocess import preprocess_collection
 from unispec_torch.errors import ConfigError, MeshFileError
+from unispec_torch.metrics.ground_truth import read_index_file
 
 __all__ = ["MeshPairDataset", "read_index_file"]
 
 MESH_SUFFIXES = (".off", ".obj", ".ply", ".stl")
 GROUND_TRUTH = ("identity", "map", "vts")
-
-
-def read_index_file(path: str | os.PathLike, *, base: int) -> np.ndarray:
-    """Read one integer per line (``.vts``, ``.sym``, ``.map``) and subtract ``base``.
-
-    Returns int64 ``[L]``; a negative value after subtracting ``base`` means "none".
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise MeshFileError(f"index file {path} does not exist")
-    try:
-        values = np.loadtxt(path, dtype=np.int64, ndmin=1)
-    except ValueError as exc:
-        raise MeshFileError(f"{path}: not one integer per line ({exc})") from exc
-    return values.reshape(-1) - base
 
 
 def _file_to_mesh(vertex_map: np.ndarray, file_index: np.ndarray) -> np.ndarray:

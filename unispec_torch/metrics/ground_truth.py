@@ -113,23 +113,32 @@ def evaluate(
     return out
 
 
-def _read_indices(path) -> np.ndarray:
+def read_index_file(path, *, base: int = 0) -> np.ndarray:
+    """Read one integer per line (``.vts``, ``.sym``, ``.map``; or a ``.npy`` array) and
+    subtract ``base``: the one reader of index files for the metrics and the datasets.
+
+    Returns:
+        int64 ``[L]``; a negative value after subtracting ``base`` means "none".
+
+    Raises:
+        MeshFileError: missing, unreadable or empty file, or values that are not integers.
+    """
     path = Path(path)
     if not path.is_file():
-        raise MeshFileError(f"map file not found: {path}")
+        raise MeshFileError(f"index file {path} does not exist")
     try:
         if path.suffix == ".npy":
             values = np.load(path, allow_pickle=False)
         else:
             values = np.loadtxt(path, dtype=np.float64, ndmin=1)
     except (OSError, ValueError) as exc:
-        raise MeshFileError(f"cannot read index map {path}: {exc}") from exc
+        raise MeshFileError(f"cannot read index file {path}: {exc}") from exc
     values = np.asarray(values).reshape(-1)
     if values.size == 0:
-        raise MeshFileError(f"index map {path} is empty")
+        raise MeshFileError(f"index file {path} is empty")
     if not np.isfinite(values).all() or (values != np.round(values)).any():
-        raise MeshFileError(f"index map {path} must hold integers, one per line")
-    return values.astype(np.int64)
+        raise MeshFileError(f"index file {path} must hold integers, one per line")
+    return values.astype(np.int64) - int(base)
 
 
 def load_symmetry_map(path, num_vertices: int | None = None) -> np.ndarray:
@@ -147,7 +156,7 @@ def load_symmetry_map(path, num_vertices: int | None = None) -> np.ndarray:
         MeshFileError: missing/unreadable/non-integer file.
         MeshError: wrong length, or an index outside ``1..N`` (a 0 means a 0-based file).
     """
-    values = _read_indices(path)
+    values = read_index_file(path)
     n = len(values) if num_vertices is None else int(num_vertices)
     if len(values) != n:
         raise MeshError(f"symmetry map {path} has {len(values)} entries, the mesh {n} vertices")
@@ -185,7 +194,7 @@ def load_ground_truth(source, n_source: int, n_target: int, *, one_based: bool |
             )
         return np.arange(n_source, dtype=np.int64)
     if isinstance(source, (str, Path)):
-        values = _read_indices(source)
+        values = read_index_file(source)
         if one_based is None:
             if values.min() == 0:
                 one_based = False
