@@ -46,3 +46,27 @@ def test_needs_samples():
         SampleGeodesics(to="everything")
     with pytest.raises(MeshError, match="SamplePoints"):
         SampleGeodesics()(Data(pos=torch.rand(3, 3), face=torch.tensor([[0], [1], [2]])))
+
+
+def test_fields_of_sample_points_are_not_solved_again(synthetic_mesh, tmp_path, monkeypatch):
+    """SamplePoints -> SampleGeodesics: the second transform takes the fields the first one
+    computed (no second solve, nothing cached twice), with the same values as a fresh solve."""
+    from unispec_torch.transforms import mesh_to_data
+
+    data = SamplePoints(12, cache=tmp_path)(mesh_to_data(synthetic_mesh))
+    fresh = GeodesicSolver(synthetic_mesh).distances(data.sample_index.numpy())
+    calls = []
+    original = GeodesicSolver.distances
+    monkeypatch.setattr(
+        GeodesicSolver, "distances", lambda self, s: calls.append(s) or original(self, s)
+    )
+    out = SampleGeodesics(to="vertices", cache=tmp_path)(data)
+    assert calls == []
+    assert list(tmp_path.rglob("samples-*.npz"))  # one copy, SamplePoints'
+    assert not list(tmp_path.rglob("sample_geodesics-*"))
+    np.testing.assert_allclose(out.sample_vertex_dist.numpy(), fresh, rtol=1e-5, atol=1e-6)
+    # other samples (or another method) are solved as before
+    other = data.clone()
+    other.sample_index = other.sample_index[:5]
+    SampleGeodesics(to="vertices")(other)
+    assert len(calls) == 1

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import hashlib
 import weakref
+from collections import OrderedDict
 
 import numpy as np
 import torch
@@ -93,3 +95,31 @@ def mesh_to_data(mesh, **attributes) -> Data:
     if getattr(mesh, "name", None):
         data.name = mesh.name
     return data
+
+
+#: the last sample distance fields SamplePoints computed or loaded, for SampleGeodesics
+_RECENT_FIELDS: OrderedDict = OrderedDict()
+_RECENT_LIMIT = 4
+
+
+def _fields_key(mesh, method: str, index: np.ndarray) -> str:
+    digest = hashlib.sha1()
+    for array in (mesh.vertices, mesh.faces, np.asarray(index, dtype=np.int64)):
+        digest.update(np.ascontiguousarray(array).tobytes())
+    return f"{method}:{digest.hexdigest()}"
+
+
+def remember_fields(mesh, method: str, index: np.ndarray, distances: np.ndarray) -> None:
+    """Keep the ``[n, N]`` fields of ``index`` on ``mesh`` (the last few only), so that a
+    ``SampleGeodesics`` after ``SamplePoints`` does not solve them again."""
+    key = _fields_key(mesh, method, index)
+    _RECENT_FIELDS[key] = distances
+    _RECENT_FIELDS.move_to_end(key)
+    while len(_RECENT_FIELDS) > _RECENT_LIMIT:
+        _RECENT_FIELDS.popitem(last=False)
+
+
+def recall_fields(mesh, method: str, index: np.ndarray):
+    """The fields :func:`remember_fields` kept for exactly this mesh, method and samples, or
+    None."""
+    return _RECENT_FIELDS.get(_fields_key(mesh, method, index))

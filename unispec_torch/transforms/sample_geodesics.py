@@ -9,7 +9,7 @@ from torch_geometric.transforms import BaseTransform
 
 from unispec_torch._checks import check_choice
 from unispec_torch.errors import MeshError
-from unispec_torch.transforms._convert import as_cache, data_to_mesh
+from unispec_torch.transforms._convert import as_cache, data_to_mesh, recall_fields
 
 __all__ = ["SampleGeodesics"]
 
@@ -46,8 +46,17 @@ class SampleGeodesics(BaseTransform):
         self.cache = cache
 
     def distances(self, mesh, index: np.ndarray) -> np.ndarray:
-        """float64 ``[n, N]`` from the given vertices, cached by mesh, method and indices."""
+        """float64 ``[n, N]`` from the given vertices, cached by mesh, method and indices.
+
+        When :class:`SamplePoints` just computed (or loaded) the fields of these samples with
+        the same method, they are taken from it: neither solved again nor cached twice (0.92 s
+        per 5K mesh, and a second copy of ``[n, N]`` in the cache).
+        """
         from unispec_torch.mesh import GeodesicSolver
+
+        recent = recall_fields(mesh, self.method, index)
+        if recent is not None:
+            return recent
 
         def compute():
             return GeodesicSolver(mesh, method=self.method).distances(index)

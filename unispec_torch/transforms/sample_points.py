@@ -11,7 +11,7 @@ from torch_geometric.transforms import BaseTransform
 
 from unispec_torch._checks import check_choice, check_positive_int
 from unispec_torch.errors import SamplingError
-from unispec_torch.transforms._convert import as_cache, data_to_mesh
+from unispec_torch.transforms._convert import as_cache, data_to_mesh, remember_fields
 
 __all__ = ["SamplePoints"]
 
@@ -97,8 +97,11 @@ class SamplePoints(BaseTransform):
 
         cache = as_cache(self.cache)
         if cache is None:
-            return compute()
-        return cache.get_or_compute(mesh, "samples", self.params(mesh), compute)
+            index, dist = compute()
+        else:
+            index, dist = cache.get_or_compute(mesh, "samples", self.params(mesh), compute)
+        remember_fields(mesh, self.geodesics, index, dist)
+        return index, dist
 
     def forward(self, data: Data) -> Data:
         mesh = data_to_mesh(data, "SamplePoints")
