@@ -105,7 +105,7 @@ def test_bad_arguments_exit_2(tmp_path, pair_files, capsys):
         )
         == 2
     )
-    assert "not found" in capsys.readouterr().err
+    assert "does not exist" in capsys.readouterr().err
 
 
 def test_demo_writes_a_picture(tmp_path):
