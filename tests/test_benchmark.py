@@ -43,6 +43,7 @@ def test_rows_resume_and_summary(tmp_path, collection):
         assert 0 <= row["mean_error"] < CATASTROPHIC  # two poses of one animal
         assert 0 < row["auc"] <= 1 and 0 <= row["flip_rate"] <= 1 or math.isnan(row["flip_rate"])
         assert 0.5 < row["curvature_agreement"] <= 1.0
+        assert 0.6 < row["orientation"] <= 1.0  # the final map keeps the surface orientation
     assert set(curves) == {"animal0->animal1", "animal1->animal0"}
     assert all(curve.shape == (101,) for curve in curves.values())
     # resumed: nothing left to do, the CSV keeps its rows

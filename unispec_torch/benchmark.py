@@ -50,9 +50,9 @@ class PairScore:
     """One pair's row of the benchmark CSV, plus its PCK curve (not written to the CSV).
 
     ``mean_error``: mean over the ground-truth points of ``d_T / sqrt(area_T)``;
-    ``twin_margin``, ``curvature_agreement``, ``doubtful``: the matcher's ground-truth-free
-    quality signals (:class:`~unispec_torch.matching.quality.MatchQuality`); ``family``:
-    the anchor search's message.
+    ``twin_margin``, ``curvature_agreement``, ``orientation``, ``doubtful``: the matcher's
+    ground-truth-free quality signals (:class:`~unispec_torch.matching.quality.MatchQuality`);
+    ``family``: the anchor search's message.
     """
 
     source: str
@@ -64,6 +64,7 @@ class PairScore:
     matched: float = math.nan
     twin_margin: float = math.nan
     curvature_agreement: float = math.nan
+    orientation: float = math.nan
     doubtful: bool = False
     family: str = ""
     seconds: float = math.nan
@@ -142,6 +143,7 @@ def score_pair(
     if result.quality is not None:
         score.twin_margin = result.quality.twin_margin
         score.curvature_agreement = result.quality.descriptor_agreement
+        score.orientation = result.quality.orientation
     score.doubtful = result.doubtful
     score.family = "; ".join(result.anchors.messages)
     return score
