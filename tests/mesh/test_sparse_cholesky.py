@@ -39,3 +39,10 @@ def test_auto_falls_back_to_superlu_on_an_indefinite_matrix():
     solver = SparseCholesky(indefinite)
     assert solver.backend == "superlu"
     np.testing.assert_allclose(solver.solve(np.ones(3)), [0.5, -1.0, 1 / 3])
+
+
+def test_unknown_backend_is_a_config_error(heat_matrix):
+    from unispec_torch.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="backend"):
+        SparseCholesky(heat_matrix, backend="cholesky")

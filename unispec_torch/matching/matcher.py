@@ -72,13 +72,10 @@ class ShapeMatcher:
     def _anchored(self, source, target):
         """Stages 1 and 2 (a :class:`PreparedShape` is reused as is); the clock starts here."""
         clock = start_clock()
-        if self.config.prepare_workers > 1 and not isinstance(source, PreparedShape) and not (
-            isinstance(target, PreparedShape)
-        ):
-            ps, pt = prepare_shapes([source, target], self.config, workers=2)
-        else:
-            ps = source if isinstance(source, PreparedShape) else self.prepare(source)
-            pt = target if isinstance(target, PreparedShape) else self.prepare(target)
+        given = [s for s in (source, target) if not isinstance(s, PreparedShape)]
+        prepared = iter(prepare_shapes(given, self.config, workers=self.config.prepare_workers))
+        ps = source if isinstance(source, PreparedShape) else next(prepared)
+        pt = target if isinstance(target, PreparedShape) else next(prepared)
         return anchor_pair(ps, pt, self.config, clock=clock)
 
     def match(self, source, target) -> MatchResult:

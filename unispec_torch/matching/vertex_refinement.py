@@ -84,8 +84,8 @@ def _refine_side(
 
     ``neighbors``: the other shape's ``[N_other, N_other]`` CSR edge graph
     (:func:`~unispec_torch.mesh.geodesics.edge_graph`, its rows are the one-rings); with it,
-    windows above
-    ``COARSE_TO_FINE_ABOVE`` candidates are searched by :func:`_coarse_to_fine` (the cost is
+    windows above ``COARSE_TO_FINE_ABOVE`` candidates are searched by :func:`_coarse_to_fine`
+    (the cost is
     smooth over the surface; exhaustive search of such windows was 9.3 of the 11.5 s
     refinement on michael, docs/results.md, "Speed")."""
     nq = len(windows)
@@ -130,7 +130,7 @@ def refine_matches(
     source_samples: np.ndarray | None = None,
     follow: bool = False,
     start: tuple[np.ndarray, np.ndarray] | None = None,
-    neighbors: tuple[np.ndarray, np.ndarray] | None = None,
+    neighbors: tuple | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Move each match to the target vertex that best agrees with the other matches.
 

@@ -160,6 +160,8 @@ def farthest_point_sampling(
     """
     n = _check_count(mesh, n)
     solver = _check_solver(mesh, solver)
+    if selection not in ("solver", "graph"):
+        raise ConfigError(f"selection must be 'solver' or 'graph', got {selection!r}")
     if isinstance(start, str):
         if start == "extremity":
             first = extremity_vertex(mesh)
@@ -177,44 +179,38 @@ def farthest_point_sampling(
         raise ConfigError(f"start must be 'extremity', 'random' or a vertex index, got {start!r}")
 
     if selection == "graph":
-        indices = _graph_farthest_points(mesh, n, first)
+        graph = edge_graph(mesh)
+
+        def reach(vertex: int, radius: float) -> np.ndarray:
+            # pruned at the covering radius: farther vertices cannot get nearer to the samples;
+            # the graph is symmetric, directed=True skips scipy's per-call transpose
+            return dijkstra(graph, directed=True, indices=vertex, limit=radius)
+
+        indices, _ = _farthest_point_order(mesh.num_vertices, n, first, reach)
         return indices, solver.distances(indices)
-    if selection != "solver":
-        raise ConfigError(f"selection must be 'solver' or 'graph', got {selection!r}")
+    return _farthest_point_order(
+        mesh.num_vertices, n, first, lambda vertex, _: solver.distances([vertex])[0]
+    )
+
+
+def _farthest_point_order(num_vertices: int, n: int, first: int, reach):
+    """``(indices int64 [n], rows float64 [n, N])``: the farthest-point order from ``first``,
+    ``reach(vertex, covering_radius)`` giving each new sample's distance row (exact below the
+    radius, anything >= it beyond)."""
     indices = np.empty(n, dtype=np.int64)
-    distances = np.empty((n, mesh.num_vertices))
-    nearest = np.full(mesh.num_vertices, np.inf)
-    chosen = np.zeros(mesh.num_vertices, dtype=bool)
+    rows = np.empty((n, num_vertices))
+    nearest = np.full(num_vertices, np.inf)
+    chosen = np.zeros(num_vertices, dtype=bool)
     current = first
     for i in range(n):
         indices[i] = current
         chosen[current] = True
-        distances[i] = solver.distances([current])[0]
-        np.minimum(nearest, distances[i], out=nearest)
+        rows[i] = reach(current, float(np.max(nearest)))
+        np.minimum(nearest, rows[i], out=nearest)
         if i + 1 < n:
             # never pick a vertex twice (coincident vertices have distance 0 to a sample)
             current = int(np.argmax(np.where(chosen, -1.0, nearest)))
-    return indices, distances
-
-
-def _graph_farthest_points(mesh: TriMesh, n: int, first: int) -> np.ndarray:
-    """Farthest-point order on edge-graph distances (int64 ``[n]``), every Dijkstra search
-    pruned at the covering radius: farther vertices cannot get nearer to the sample set."""
-    graph = edge_graph(mesh)
-    indices = np.empty(n, dtype=np.int64)
-    nearest = np.full(mesh.num_vertices, np.inf)
-    chosen = np.zeros(mesh.num_vertices, dtype=bool)
-    current = first
-    for i in range(n):
-        indices[i] = current
-        chosen[current] = True
-        radius = float(np.max(nearest))
-        # the graph is symmetric: directed=True skips scipy's per-call transpose
-        reached = dijkstra(graph, directed=True, indices=current, limit=radius)
-        np.minimum(nearest, reached, out=nearest)
-        if i + 1 < n:
-            current = int(np.argmax(np.where(chosen, -1.0, nearest)))
-    return indices
+    return indices, rows
 
 
 def importance_sampling(

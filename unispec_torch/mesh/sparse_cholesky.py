@@ -23,6 +23,7 @@ import logging
 import numpy as np
 import scipy.sparse as sp
 
+from unispec_torch._checks import check_choice
 from unispec_torch.mesh.operators import factorize_symmetric
 
 __all__ = ["SparseCholesky", "cholmod_available"]
@@ -52,6 +53,7 @@ class SparseCholesky:
     """
 
     def __init__(self, matrix: sp.spmatrix, *, backend: str = "auto"):
+        check_choice(backend, "backend", ("auto", "cholmod", "superlu"))
         self.num_rows = int(matrix.shape[0])
         self.backend = "superlu"
         self._solver = None
