@@ -50,6 +50,8 @@ class PairScore:
     """One pair's row of the benchmark CSV, plus its PCK curve (not written to the CSV).
 
     ``mean_error``: mean over the ground-truth points of ``d_T / sqrt(area_T)``;
+    ``coarse_error``: the same for the sample-level map (:func:`~unispec_torch.dense.
+    coarse_from_match`; dense runs only), which the dense map should not exceed;
     ``twin_margin``, ``curvature_agreement``, ``orientation``, ``doubtful``: the matcher's
     ground-truth-free quality signals (:class:`~unispec_torch.matching.quality.MatchQuality`);
     ``family``: the anchor search's message.
@@ -58,6 +60,7 @@ class PairScore:
     source: str
     target: str
     mean_error: float = math.nan
+    coarse_error: float = math.nan
     median_error: float = math.nan
     auc: float = math.nan
     flip_rate: float = math.nan
@@ -95,7 +98,7 @@ def score_pair(
     distinct image costs more than the match on FAUST_r), or all (None). Library errors become
     ``status = "error: ..."``.
     """
-    from unispec_torch.dense import dense_from_match
+    from unispec_torch.dense import coarse_from_match, dense_from_match
     from unispec_torch.mesh import GeodesicSolver
     from unispec_torch.metrics import (
         auc,
@@ -125,9 +128,12 @@ def score_pair(
         if pair.sym_target is not None:
             sym = result.target_mesh.from_input(pair.sym_target[points])
         score.seconds = time.perf_counter() - start
-        errors = template_point_errors(
-            GeodesicSolver(result.target_mesh), predicted, to_mesh_t, sym_target=sym
-        )
+        solver = GeodesicSolver(result.target_mesh)
+        errors = template_point_errors(solver, predicted, to_mesh_t, sym_target=sym)
+        if dense:  # the sample-level map's error: what the dense step should not exceed
+            coarse = coarse_from_match(result)
+            coarse = np.where(to_mesh_s >= 0, coarse[np.maximum(to_mesh_s, 0)], -1)
+            score.coarse_error = template_point_errors(solver, coarse, to_mesh_t).mean
     except UnispecError as exc:
         score.status = f"error: {type(exc).__name__}: {exc}"
         score.seconds = time.perf_counter() - start

@@ -44,6 +44,36 @@ def test_geodesic_field_assignment_recovers_a_permutation():
     anchors = np.array([0, 5, 9, 17])
     out = geodesic_field_assignment(D, Dt, anchors, inv[anchors])
     np.testing.assert_array_equal(out, inv)
+    # many-to-one: each sample its nearest field, the same map here (fields are distinct)
+    nearest = geodesic_field_assignment(D, Dt, anchors, inv[anchors], one_to_one=False)
+    np.testing.assert_array_equal(nearest, inv)
+
+
+def test_many_to_one_field_map_lets_two_samples_share_a_target():
+    """A target with one sample fewer: the bijection must leave a source sample out, the
+    many-to-one map sends it to its nearest field instead of dropping or displacing it."""
+    rng = np.random.default_rng(1)
+    P = rng.normal(size=(30, 3))
+    D = np.linalg.norm(P[:, None] - P[None], axis=-1)
+    Dt = D[:29, :29]  # sample 29 has no counterpart
+    anchors = np.array([0, 5, 9, 17])
+    lap = geodesic_field_assignment(D, Dt, anchors, anchors)
+    nearest = geodesic_field_assignment(D, Dt, anchors, anchors, one_to_one=False)
+    assert (lap == -1).sum() == 1 and (nearest >= 0).all()
+    np.testing.assert_array_equal(nearest[:29], np.arange(29))
+
+
+def test_max_triples_caps_the_scored_triples(synthetic_frames):
+    source, samples, dist, frames, pairwise, _ = synthetic_frames
+    hks = np.sort(pairwise, 1)[:, 1:9]
+    wide = find_anchors(pairwise, pairwise, hks, hks, frames, frames, tolerance=0.3)
+    capped = find_anchors(
+        pairwise, pairwise, hks, hks, frames, frames, tolerance=0.3, max_triples=500,
+        one_to_one=False,
+    )
+    assert wide.num_oriented > 500 and capped.num_oriented == 500
+    err = dist[capped.source, samples[capped.target]] / dist.max()
+    assert err.max() < 0.05  # the exact triples (disagreement 0) survive the cap
 
 
 def test_orientation_term_tells_a_sample_from_its_mirror_twin(synthetic_frames):

@@ -144,6 +144,25 @@ def test_seed_changes_proportions_not_connectivity():
     assert np.abs(a.vertices - b.vertices).max() > 0.05
 
 
+def test_proportions_scale_the_parts_and_keep_the_vertex_order():
+    base = articulated_shape(resolution=1)
+    long_legs = articulated_shape(resolution=1, proportions={"leg_length": 2.0})
+    np.testing.assert_array_equal(base.faces, long_legs.faces)
+    height = np.ptp(base.vertices[:, 2])
+    # legs hang below the torso (z < 0): twice as long, the torso's top does not move
+    assert np.isclose(-long_legs.vertices[:, 2].min(), -2 * base.vertices[:, 2].min(), rtol=0.05)
+    assert np.isclose(long_legs.vertices[:, 2].max(), base.vertices[:, 2].max(), atol=0.02 * height)
+    # the mirror map holds for any proportions
+    mirror = symmetry_map(resolution=1)
+    np.testing.assert_allclose(
+        long_legs.vertices[mirror] * [1, -1, 1], long_legs.vertices, atol=1e-9
+    )
+    with pytest.raises(ConfigError, match="unknown proportion"):
+        articulated_shape(resolution=0, proportions={"wing_span": 2.0})
+    with pytest.raises(ConfigError, match=r"\[0.25, 4\]"):
+        articulated_shape(resolution=0, proportions={"leg_length": 0.0})
+
+
 def test_random_pose_amplitude():
     pose = random_pose(np.random.default_rng(1), amplitude=0.5)
     assert set(pose) == set(POSE_LIMITS)

@@ -75,6 +75,36 @@ def dense_from_match(
     return dense.point_map.cpu().numpy().astype(np.int64)
 
 
+def coarse_from_match(result) -> np.ndarray:
+    """The sample-level map as a vertex map: int64 ``[N_s]``, no spectral step.
+
+    Every source vertex takes the refined match of its geodesically nearest *matched* source
+    sample (``argmin_s d(s, v)`` over the result's ``sample_distances``): a piecewise-constant
+    map on the samples' Voronoi cells. It is what the dense step must not make worse (the
+    benchmark scores both, and :func:`dense_from_match` callers can compare), and the
+    fallback where the spectral map fails.
+
+    Raises:
+        ConfigError: the result keeps no source distances, or no sample is matched.
+
+    Example:
+        >>> from unispec_torch.matching import ShapeMatcher
+        >>> from unispec_torch.mesh.synthetic import synthetic_pair
+        >>> result = ShapeMatcher(num_samples=60).match(*synthetic_pair(0, resolution=1))
+        >>> coarse_from_match(result).shape == (result.source_mesh.num_vertices,)
+        True
+    """
+    distances = getattr(getattr(result, "source", None), "sample_distances", None)
+    if distances is None:
+        raise ConfigError("the match result keeps no source sample distances (result.source)")
+    matches = np.asarray(result.matches, dtype=np.int64)
+    matched = np.nonzero(matches >= 0)[0]
+    if len(matched) == 0:
+        raise ConfigError("no source sample is matched: there is no coarse map")
+    nearest = matched[np.argmin(np.asarray(distances)[matched], axis=0)]
+    return matches[nearest]
+
+
 def _operators_of_size(operators, shape, mesh, k: int):
     """``operators`` when they hold ``k`` eigenpairs (or the mesh has no more), else ``k``
     eigenpairs computed once and kept on the prepared ``shape`` (when given)."""

@@ -21,15 +21,27 @@ from unispec_torch.matching.stages import AnchoredPair, PreparedShape
 
 
 def pair_anchors(
-    ps: PreparedShape, pt: PreparedShape, config: MatcherConfig, descriptor=None
+    ps: PreparedShape,
+    pt: PreparedShape,
+    config: MatcherConfig,
+    descriptor=None,
+    *,
+    relaxed: bool = False,
 ) -> AnchorResult:
     """The anchors alone: :func:`~unispec_torch.matching.anchors.find_anchors` with the
     configured constants (``anchor_*``, ``max_anchors``, ``use_orientation``, families);
     ``descriptor``: the twin-family test (default: the pair's
-    :func:`~unispec_torch.matching.families.curvature_disagreement`)."""
+    :func:`~unispec_torch.matching.families.curvature_disagreement`). ``relaxed``: the search
+    for shapes whose parts differ in proportion (``relaxed_*`` constants: wide distance
+    tolerances, more candidates, many-to-one induced maps)."""
     cfg = config
     if descriptor is None:
         descriptor = curvature_disagreement(ps, pt, cfg)
+    search = (
+        relaxed_search(cfg)
+        if relaxed
+        else {"num_candidates": cfg.anchor_candidates, "tolerance": cfg.anchor_tolerance}
+    )
     both = np.concatenate([ps.hks, pt.hks])
     mean, std = both.mean(0), both.std(0)
     std = np.where(std > 0, std, 1.0)
@@ -41,14 +53,25 @@ def pair_anchors(
         ps.frames,
         pt.frames,
         num_features=cfg.anchor_features,
-        num_candidates=cfg.anchor_candidates,
-        tolerance=cfg.anchor_tolerance,
         max_anchors=cfg.max_anchors,
         num_grow=cfg.anchor_grow,
         use_orientation=cfg.use_orientation,
         orientation_weight=cfg.anchor_orientation_weight,
         family_disagreement=descriptor,
+        **search,
     )
+
+
+def relaxed_search(config: MatcherConfig) -> dict:
+    """The :func:`~unispec_torch.matching.anchors.find_anchors` options of the relaxed
+    (non-isometric) search."""
+    return {
+        "num_candidates": config.relaxed_anchor_candidates,
+        "tolerance": config.relaxed_anchor_tolerance,
+        "grow_tolerance": config.relaxed_grow_tolerance,
+        "max_triples": config.relaxed_max_triples,
+        "one_to_one": False,
+    }
 
 
 def anchor_pair(

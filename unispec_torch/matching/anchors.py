@@ -118,6 +118,7 @@ def geodesic_field_assignment(
     frames_s: OrientationFrames | None = None,
     frames_t: OrientationFrames | None = None,
     orientation_weight: float = 0.0,
+    one_to_one: bool = True,
 ) -> np.ndarray:
     """Linear assignment of samples on their geodesic field to the anchors.
 
@@ -126,7 +127,10 @@ def geodesic_field_assignment(
     weighted fraction of anchor pairs ``(a, b)`` whose triple ``(a, b, i)`` has the opposite
     orientation of ``(A, B, j)``: the field alone cannot tell a sample from its mirror twin
     when the anchors lie near the symmetry plane. Returns int64 ``[n]`` target sample per
-    source sample (-1 where ``n > m`` leaves a sample out).
+    source sample (-1 where ``n > m`` leaves a sample out). ``one_to_one=False``: each source
+    sample takes its cheapest target sample instead (a many-to-one map: when the parts'
+    areas differ, as between a long-legged body and a short-legged one, a bijection of
+    evenly spread samples must send body samples onto the longer legs).
     """
     source, target = np.asarray(source), np.asarray(target)
     fs = dist_s[:, source]
@@ -138,6 +142,8 @@ def geodesic_field_assignment(
         cost = cost + orientation_weight * orientation_disagreement(
             frames_s, frames_t, source, target
         )
+    if not one_to_one:
+        return cost.argmin(1).astype(np.int64)
     rows, cols = linear_sum_assignment(cost)
     out = np.full(len(dist_s), -1, dtype=np.int64)
     out[rows] = cols
@@ -187,6 +193,15 @@ def _candidate_triples(dist_s, dist_t, frames_s, frames_t, ci, cj, tolerance):
         best = np.maximum(best, w)
     oriented = (agree > 0.5 * total) & (best > 0.1)
     return x[oriented], y[oriented], z[oriented], num_triples
+
+
+def _relative_disagreement(dist_s, dist_t, ci, cj, x, y, z) -> np.ndarray:
+    """Largest ``|d_S - d_T| / max(d_S, d_T)`` over the three sides of each triple: ``[T]``."""
+    worst = np.zeros(len(x))
+    for p, q in ((x, y), (y, z), (x, z)):
+        a, b = dist_s[ci[p], ci[q]], dist_t[cj[p], cj[q]]
+        np.maximum(worst, np.abs(a - b) / np.maximum(np.maximum(a, b), 1e-12), out=worst)
+    return worst
 
 
 def _score_triples(dist_s, dist_t, ci, cj, x, y, z, num_score, chunk=32):
@@ -254,6 +269,7 @@ def _grow(
     iterations=3,
     twins=0,
     orientation_weight=0.0,
+    one_to_one=True,
 ):
     """Grow one seed set; returns ``(source, target, proposed, rejected, sample_map)``.
 
@@ -266,7 +282,7 @@ def _grow(
     sample_map = None
     for _ in range(iterations):
         sample_map = geodesic_field_assignment(
-            dist_s, dist_t, source, target, frames_s, frames_t, orientation_weight
+            dist_s, dist_t, source, target, frames_s, frames_t, orientation_weight, one_to_one
         )
         if len(source) >= max_anchors:
             break  # nothing can be added: further iterations would repeat this map
@@ -345,6 +361,8 @@ def find_anchors(
     orientation_weight: float = 0.0,
     family_disagreement=None,
     min_family: int = 3,
+    one_to_one: bool = True,
+    max_triples: int | None = None,
 ) -> AnchorResult:
     """Orientation-consistent anchor correspondences between two sample sets.
 
@@ -375,6 +393,12 @@ def find_anchors(
             distortion within it).
         min_family: growth seeds reserved per family, and the smallest group of grown sets
             that may compete as a family.
+        one_to_one: grown sets induce bijective maps (a linear assignment on the field) or,
+            ``False``, many-to-one ones (each sample its nearest field; parts whose areas
+            differ between the shapes).
+        max_triples: score at most this many consistent triples, those whose largest
+            *relative* distance disagreement ``|d_S - d_T| / max(d_S, d_T)`` is smallest
+            (a wide ``tolerance`` admits hundreds of thousands); None = all.
 
     Returns:
         :class:`AnchorResult`.
@@ -438,6 +462,9 @@ def find_anchors(
             0,
             messages,
         )
+    if max_triples is not None and len(x) > max_triples:
+        keep = np.argsort(_relative_disagreement(dist_s, dist_t, ci, cj, x, y, z))[:max_triples]
+        x, y, z = x[keep], y[keep], z[keep]
     scores, triple_maps = _score_triples(dist_s, dist_t, ci, cj, x, y, z, num_score)
     if family_disagreement is None:
         seeds = np.argsort(scores)[:num_grow]
@@ -460,10 +487,11 @@ def find_anchors(
                 grow_tolerance=grow_tolerance,
                 separation=separation,
                 orientation_weight=weight,
+                one_to_one=one_to_one,
             )
             if sample_map is None:
                 sample_map = geodesic_field_assignment(
-                    dist_s, dist_t, src, dst, *grow_frames, weight
+                    dist_s, dist_t, src, dst, *grow_frames, weight, one_to_one
                 )
             distortion = map_distortion(dist_s, dist_t, sample_map)
             # a grown set that reverses most triples is a mirror map: rank it after every other

@@ -87,6 +87,14 @@ class MatcherConfig:
     and its orientation agreement above the winner's by ``second_opinion_orientation``
     (0 = never).
 
+    Non-isometric retry (:meth:`~unispec_torch.matching.ShapeMatcher.match`): when the final
+    map's orientation agreement is below ``relaxed_anchors_below`` (None = never), the anchors
+    are searched again for parts of other proportions (triples consistent within
+    ``relaxed_anchor_tolerance``, ``relaxed_anchor_candidates`` HKS candidates per feature, at
+    most ``relaxed_max_triples`` scored, growth within ``relaxed_grow_tolerance``, many-to-one
+    induced maps) and stages 3-4 run again; that map is kept when it keeps both the
+    orientation and the mean curvature better.
+
     Dense step (:func:`~unispec_torch.dense.dense_from_match`): ``dense_eigenpairs``
     eigenpairs per mesh for ZoomOut (None = the matcher's ``num_eigenpairs``; more are
     computed on demand).
@@ -146,6 +154,11 @@ class MatcherConfig:
     doubt_orientation: float = 0.6
     second_opinion_margin: float = 0.25
     second_opinion_orientation: float = 0.1
+    relaxed_anchors_below: float | None = 0.8
+    relaxed_anchor_tolerance: float = 0.35
+    relaxed_anchor_candidates: int = 20
+    relaxed_grow_tolerance: float = 0.15
+    relaxed_max_triples: int = 20000
     dense_eigenpairs: int | None = 100
     device: str = "cpu"
     dtype: str = "float64"
@@ -179,11 +192,19 @@ class MatcherConfig:
             "refine_scale",
             "outlier_factor",
             "anchor_tolerance",
+            "relaxed_anchor_tolerance",
+            "relaxed_grow_tolerance",
         ):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
                 raise ConfigError(f"{name} must be a positive number, got {value!r}")
-        for name in ("spectral_size", "spectral_subset", "family_queries"):
+        for name in (
+            "spectral_size",
+            "spectral_subset",
+            "family_queries",
+            "relaxed_anchor_candidates",
+            "relaxed_max_triples",
+        ):
             check_positive_int(getattr(self, name), name)
         if isinstance(self.pre_refine_passes, bool) or not (
             isinstance(self.pre_refine_passes, (int, np.integer)) and self.pre_refine_passes >= 0
@@ -210,6 +231,11 @@ class MatcherConfig:
                 isinstance(value, (int, float)) and np.isfinite(value) and 0 <= value <= 1
             ):
                 raise ConfigError(f"{name} must be a number in [0, 1], got {value!r}")
+        below = self.relaxed_anchors_below
+        if below is not None and not (
+            not isinstance(below, bool) and np.isfinite(below) and 0 <= below <= 1
+        ):
+            raise ConfigError(f"relaxed_anchors_below must be None or in [0, 1], got {below!r}")
         if self.dense_eigenpairs is not None:
             check_positive_int(self.dense_eigenpairs, "dense_eigenpairs")
         scale = self.family_curvature_scale

@@ -19,10 +19,10 @@ import warnings
 
 import torch
 
-from unispec_torch._threads import torch_threads
+from unispec_torch._threads import single_blas_thread, torch_threads
 from unispec_torch.errors import ConfigError, DoubtfulMatchWarning
 from unispec_torch.matching._timing import start_clock, stopwatch
-from unispec_torch.matching.anchoring import anchor_pair
+from unispec_torch.matching.anchoring import anchor_pair, pair_anchors
 from unispec_torch.matching.anchors import AnchorResult
 from unispec_torch.matching.config import PRESETS, MatcherConfig
 from unispec_torch.matching.correspond import correspond, pair_features
@@ -100,7 +100,8 @@ class ShapeMatcher:
             with stopwatch(pair.timings, "refinement"):
                 refined = refine_and_reject(pair, assignment, cfg)  # stage 4
             result = MatchResult.from_stages(pair, assignment, refined, cfg)
-            return _warn_if_doubtful(self._second_opinion(pair, result))
+            result = self._second_opinion(pair, result)
+            return _warn_if_doubtful(self._relaxed_retry(pair, result))
 
     def _second_opinion(self, pair, result: MatchResult) -> MatchResult:
         """When the twin test was close (margin below ``second_opinion_margin``), carry the
@@ -135,6 +136,42 @@ class ShapeMatcher:
             winner.quality.doubtful = bool(winner.quality.reasons)
         return winner
 
+    def _relaxed_retry(self, pair, result: MatchResult) -> MatchResult:
+        """When the final map keeps the orientation poorly (below ``relaxed_anchors_below``),
+        search the anchors again for parts of other proportions (:func:`~unispec_torch.
+        matching.anchoring.pair_anchors` ``relaxed=True``), run stages 3-4 on them and keep
+        the map that keeps both the orientation and the mean curvature better. The strict
+        search rejects every true anchor triple when limbs are twice as long (their
+        distances differ by 0.1-0.3 ``d_max``), and a bijective induced map must send body
+        samples onto the longer legs (docs/results.md, "Non-isometric pairs")."""
+        cfg, quality = self.config, result.quality
+        below = cfg.relaxed_anchors_below
+        if below is None or quality is None or not quality.orientation < below:
+            return result
+        timings = dict(result.timings)
+        with stopwatch(timings, "relaxed_anchors"), single_blas_thread():
+            anchors = pair_anchors(pair.source, pair.target, cfg, pair.descriptor, relaxed=True)
+        other = dataclasses.replace(pair, anchors=anchors, timings=timings)
+        with stopwatch(timings, "relaxed_anchors"):
+            (assignment,) = correspond([other], cfg)
+            refined = refine_and_reject(other, assignment, cfg)
+        rival = MatchResult.from_stages(other, assignment, refined, cfg)
+        better = (
+            rival.quality.orientation > quality.orientation
+            and rival.quality.descriptor_agreement > quality.descriptor_agreement
+        )
+        winner = rival if better else result
+        winner.timings["relaxed_anchors"] = timings["relaxed_anchors"]
+        winner.timings["total"] = rival.timings["total"]
+        message = (
+            f"relaxed anchors (orientation {quality.orientation:.3f} < {below}): orientation "
+            f"{rival.quality.orientation:.3f}, curvature agreement "
+            f"{rival.quality.descriptor_agreement:.3f} against {quality.orientation:.3f}, "
+            f"{quality.descriptor_agreement:.3f}; {'relaxed' if better else 'first'} map kept"
+        )
+        winner.anchors.messages.append(message)
+        return winner
+
     def match_batch(self, pairs) -> list[MatchResult]:
         """Match a list of ``(source, target)`` pairs, running the layers on one padded batch.
 
@@ -159,7 +196,8 @@ class ShapeMatcher:
                 with stopwatch(pair.timings, "refinement"):
                     refined = refine_and_reject(pair, assignment, cfg)
                 result = MatchResult.from_stages(pair, assignment, refined, cfg)
-                results.append(_warn_if_doubtful(self._second_opinion(pair, result)))
+                result = self._second_opinion(pair, result)
+                results.append(_warn_if_doubtful(self._relaxed_retry(pair, result)))
             return results
 
 

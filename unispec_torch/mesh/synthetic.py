@@ -44,6 +44,7 @@ from unispec_torch.mesh.io import TriMesh
 
 __all__ = [
     "POSE_LIMITS",
+    "PROPORTIONS",
     "articulated_shape",
     "random_pose",
     "synthetic_pair",
@@ -93,21 +94,30 @@ class _Template:
     weights: np.ndarray  # float64 [N, num_bones], rows sum to 1
 
 
-def _proportions(seed: int, variation: float) -> dict[str, float]:
-    """Body proportions; ``variation`` jitters each one symmetrically (same on both sides)."""
-    base = {
-        "body_length": 2.0,
-        "body_width": 0.7,
-        "body_height": 0.6,
-        "leg_length": 1.1,
-        "leg_width": 0.2,
-        "neck_length": 0.75,
-        "head_length": 0.55,
-        "tail_length": 1.2,
-    }
+#: The body lengths of the canonical animal (scene units); ``articulated_shape(proportions=)``
+#: scales them by name.
+PROPORTIONS: dict[str, float] = {
+    "body_length": 2.0,
+    "body_width": 0.7,
+    "body_height": 0.6,
+    "leg_length": 1.1,
+    "leg_width": 0.2,
+    "neck_length": 0.75,
+    "head_length": 0.55,
+    "tail_length": 1.2,
+}
+
+
+def _proportions(seed: int, variation: float, scales: tuple = ()) -> dict[str, float]:
+    """Body proportions; ``variation`` jitters each one symmetrically (same on both sides),
+    ``scales`` (sorted ``(name, factor)`` pairs) multiplies them after the jitter."""
     rng = np.random.default_rng(seed)
-    jitter = rng.uniform(-variation, variation, size=len(base))
-    return {key: value * (1.0 + j) for (key, value), j in zip(base.items(), jitter)}
+    jitter = rng.uniform(-variation, variation, size=len(PROPORTIONS))
+    factors = dict(scales)
+    return {
+        key: value * (1.0 + j) * factors.get(key, 1.0)
+        for (key, value), j in zip(PROPORTIONS.items(), jitter)
+    }
 
 
 def _rotation(axis: np.ndarray, angle: float) -> np.ndarray:
@@ -318,10 +328,10 @@ def skinning_weights(vertices: np.ndarray, bones, sharpness: float = 0.6) -> np.
 
 
 @functools.lru_cache(maxsize=16)
-def _template(seed: int, resolution: int, variation: float) -> _Template:
+def _template(seed: int, resolution: int, variation: float, scales: tuple = ()) -> _Template:
     import trimesh.remesh
 
-    cage_vertices, quads, bones = _build_cage(_proportions(seed, variation))
+    cage_vertices, quads, bones = _build_cage(_proportions(seed, variation, scales))
     vertices, faces = _triangulate_quads(cage_vertices, quads)
     if resolution > 0:
         vertices, faces = trimesh.remesh.subdivide_loop(vertices, faces, iterations=resolution)
@@ -346,6 +356,23 @@ def _validate_pose(pose) -> dict[str, float]:
     if bad:
         raise ConfigError(f"pose angles must be finite, got non-finite values for {bad}")
     return angles
+
+
+def _validate_proportions(proportions) -> tuple:
+    if proportions is None:
+        return ()
+    if not isinstance(proportions, dict):
+        raise ConfigError(
+            f"proportions must be a dict of factors or None, got {type(proportions).__name__}"
+        )
+    unknown = sorted(set(proportions) - set(PROPORTIONS))
+    if unknown:
+        raise ConfigError(f"unknown proportion(s) {unknown}; known: {sorted(PROPORTIONS)}")
+    factors = {k: float(v) for k, v in proportions.items()}
+    bad = sorted(k for k, v in factors.items() if not (np.isfinite(v) and 0.25 <= v <= 4.0))
+    if bad:
+        raise ConfigError(f"proportion factors must be in [0.25, 4], got {bad}")
+    return tuple(sorted(factors.items()))
 
 
 def _bone_transforms(bones, angles: dict[str, float]) -> tuple[np.ndarray, np.ndarray]:
@@ -385,6 +412,7 @@ def articulated_shape(
     resolution: int = 2,
     variation: float = 0.1,
     asymmetry: float = 0.0,
+    proportions: dict[str, float] | None = None,
     name: str | None = None,
 ) -> TriMesh:
     """The procedural four-legged shape in a pose, as a :class:`~unispec_torch.mesh.io.TriMesh`.
@@ -402,6 +430,11 @@ def articulated_shape(
             realistic hard case for intrinsic matching); ``> 0`` adds a bulge on the left flank
             of that height relative to the torso half-width (e.g. ``0.3``), a mild intrinsic
             asymmetry.
+        proportions: factors on the body lengths of :data:`PROPORTIONS` by name (e.g.
+            ``{"leg_length": 1.8, "leg_width": 1.5}``: a non-isometric relative of the
+            canonical animal). The cage's topology does not depend on them, so vertex ``i``
+            is the same point of the body for any proportions: the ground truth stays the
+            identity.
         name: the mesh name (default ``"synthetic-<seed>"``).
 
     Returns:
@@ -421,7 +454,8 @@ def articulated_shape(
     if not np.isfinite(asymmetry) or not 0.0 <= asymmetry <= 1.0:
         raise ConfigError(f"asymmetry must be in [0, 1], got {asymmetry!r}")
     angles = _validate_pose(pose)
-    template = _template(int(seed), int(resolution), float(variation))
+    scales = _validate_proportions(proportions)
+    template = _template(int(seed), int(resolution), float(variation), scales)
     rest = template.rest_vertices
     if asymmetry > 0:
         rest = _asymmetry_bump(rest, asymmetry)

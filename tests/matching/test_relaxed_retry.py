@@ -1,0 +1,78 @@
+"""The matcher's non-isometric retry (``relaxed_anchors_below``) and the coarse map it is
+judged against, on the procedural animal against a relative with twice as long legs."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from unispec_torch.dense import coarse_from_match
+from unispec_torch.errors import ConfigError
+from unispec_torch.matching import MatcherConfig, ShapeMatcher
+from unispec_torch.mesh import GeodesicSolver
+from unispec_torch.mesh.synthetic import articulated_shape, random_pose
+
+
+@pytest.fixture(scope="module")
+def long_legged_pair():
+    """Same vertex order (identity ground truth); legs 2x as long and 1.5x as thick."""
+    source = articulated_shape(random_pose(np.random.default_rng([0, 7]), 0.6), resolution=2)
+    target = articulated_shape(
+        random_pose(np.random.default_rng([5, 7]), 0.6),
+        resolution=2,
+        proportions={"leg_length": 2.0, "leg_width": 1.5},
+    )
+    return source, target
+
+
+def _coarse_error(result, target) -> float:
+    points = np.arange(0, target.num_vertices, 9)
+    mapped = coarse_from_match(result)[points]
+    distances = GeodesicSolver(target).distances(points)[np.arange(len(points)), mapped]
+    return float(distances.mean() / np.sqrt(target.area))
+
+
+@pytest.mark.slow
+def test_retry_replaces_a_failed_map_only_when_it_is_better(long_legged_pair):
+    source, target = long_legged_pair
+    strict = ShapeMatcher(relaxed_anchors_below=None).match(source, target)
+    retried = ShapeMatcher(relaxed_anchors_below=1.0).match(source, target)  # always retry
+    assert not any("relaxed anchors" in m for m in strict.anchors.messages)
+    message = retried.anchors.messages[-1]
+    assert message.startswith("relaxed anchors") and "relaxed_anchors" in retried.timings
+    if "relaxed map kept" in message:  # the rule: better on both ground-truth-free signals
+        assert retried.quality.orientation > strict.quality.orientation
+        assert retried.quality.descriptor_agreement > strict.quality.descriptor_agreement
+    else:
+        np.testing.assert_array_equal(retried.matches, strict.matches)
+    # the strict search fails on these proportions (a turned-round map); the rule never
+    # kept a worse map here (on this pose the relaxed map is still wrong: docs/results.md)
+    before, after = _coarse_error(strict, target), _coarse_error(retried, target)
+    assert before > 0.3
+    assert after <= before + 0.02
+
+
+def test_coarse_map_is_the_match_of_the_nearest_matched_sample():
+    from unispec_torch.mesh.synthetic import synthetic_pair
+
+    source, target = synthetic_pair(0, resolution=1)
+    result = ShapeMatcher(num_samples=60, num_eigenpairs=30).match(source, target)
+    coarse = coarse_from_match(result)
+    assert coarse.dtype == np.int64 and coarse.shape == (source.num_vertices,)
+    matched = result.matches >= 0
+    np.testing.assert_array_equal(coarse[result.source_samples[matched]], result.matches[matched])
+    assert set(np.unique(coarse)) <= set(result.matches[matched].tolist())
+
+
+@pytest.mark.parametrize(
+    "field, value",
+    [
+        ("relaxed_anchors_below", 1.5),
+        ("relaxed_anchor_tolerance", 0.0),
+        ("relaxed_max_triples", 0),
+        ("relaxed_anchors_below", True),
+    ],
+)
+def test_relaxed_constants_are_validated(field, value):
+    with pytest.raises(ConfigError, match=field):
+        MatcherConfig(**{field: value})
