@@ -34,3 +34,25 @@ def test_dense_from_match_on_the_synthetic_pair():
         dense_from_match(result, eigenpairs=0)
     with pytest.raises(ConfigError, match="unknown option|unexpected|search"):
         dense_from_match(result, search="nope")
+
+
+def test_auto_bijective_keeps_the_map_closer_to_the_sample_level_map():
+    import dataclasses
+
+    from unispec_torch.dense import coarse_disagreement, coarse_from_match, dense_from_match
+    from unispec_torch.matching import ShapeMatcher
+
+    source, target = synthetic_pair(0, resolution=1)
+    result = ShapeMatcher(num_samples=60).match(source, target)
+    assert result.config.dense_bijective == "auto"
+    # the coarse map against itself: only the nearest-sample rounding of its images
+    assert coarse_disagreement(result, coarse_from_match(result)) < 1.0
+    two_way = dense_from_match(result, bijective=True, final_size=40)
+    one_way = dense_from_match(result, bijective=False, final_size=40)
+    auto = dense_from_match(result, final_size=40)
+    strays = coarse_disagreement(result, two_way) > 1.1 * coarse_disagreement(result, one_way)
+    np.testing.assert_array_equal(auto, one_way if strays else two_way)
+    result.config = dataclasses.replace(result.config, dense_auto_ratio=100.0)
+    np.testing.assert_array_equal(dense_from_match(result, final_size=40), two_way)
+    with pytest.raises(ConfigError, match="bijective"):
+        dense_from_match(result, bijective="sometimes")

@@ -33,7 +33,7 @@ def _coarse_error(result, target) -> float:
 
 
 @pytest.mark.slow
-def test_retry_replaces_a_failed_map_only_when_it_is_better(long_legged_pair):
+def test_retry_replaces_a_failed_map_when_it_is_better(long_legged_pair):
     source, target = long_legged_pair
     strict = ShapeMatcher(relaxed_anchors_below=None).match(source, target)
     retried = ShapeMatcher(relaxed_anchors_below=1.0).match(source, target)  # always retry
@@ -43,13 +43,11 @@ def test_retry_replaces_a_failed_map_only_when_it_is_better(long_legged_pair):
     if "relaxed map kept" in message:  # the rule: better on both ground-truth-free signals
         assert retried.quality.orientation > strict.quality.orientation
         assert retried.quality.descriptor_agreement > strict.quality.descriptor_agreement
-    else:
-        np.testing.assert_array_equal(retried.matches, strict.matches)
-    # the strict search fails on these proportions (a turned-round map); the rule never
-    # kept a worse map here (on this pose the relaxed map is still wrong: docs/results.md)
-    before, after = _coarse_error(strict, target), _coarse_error(retried, target)
-    assert before > 0.3
-    assert after <= before + 0.02
+    # the strict search fails on these proportions (a turned-round map: its true extremity
+    # triples disagree by up to 0.3 d_max, their HKS rank 35-74th); the relaxed one does not
+    assert _coarse_error(strict, target) > 0.3
+    assert "relaxed map kept" in message
+    assert _coarse_error(retried, target) < 0.1
 
 
 def test_coarse_map_is_the_match_of_the_nearest_matched_sample():

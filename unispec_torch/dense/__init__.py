@@ -31,7 +31,11 @@ Scoring a dense map is evaluation and lives in :mod:`unispec_torch.metrics`
 from unispec_torch.dense.bases import normalize_eigenbasis, pair_bases
 from unispec_torch.dense.correspondence import DenseMap, dense_correspondence, soft_to_landmarks
 from unispec_torch.dense.disagreement import descriptor_disagreement
-from unispec_torch.dense.from_match import coarse_from_match, dense_from_match
+from unispec_torch.dense.from_match import (
+    coarse_disagreement,
+    coarse_from_match,
+    dense_from_match,
+)
 from unispec_torch.dense.landmarks import landmark_functional_map, landmark_heat_kernels
 from unispec_torch.dense.module import DenseCorrespondence
 from unispec_torch.dense.neighbors import (
@@ -63,6 +67,7 @@ __all__ = [
     "dense_correspondence",
     "dense_from_match",
     "coarse_from_match",
+    "coarse_disagreement",
     "soft_to_landmarks",
     "spectral_transfer",
     "descriptor_disagreement",

@@ -29,7 +29,13 @@ def dense_from_match(
     pairs from about 0.021 to 0.014 mean error / sqrt(area) (docs/results.md, "Benchmark
     collections"); on cat0 -> cat1, 200 instead of 100 went from 0.0156 to 0.0075 / diameter
     for about 2 x 10 CPU-s of eigensolves on 28K vertices. Other options are those of
-    :func:`dense_correspondence`.
+    :func:`dense_correspondence`; ``bijective`` (ZoomOut's two-way point maps) may also be
+    ``"auto"`` (the default where the result carries a config whose ``dense_bijective`` says
+    so): the two-way map and the one-way map are both computed, and the one-way map is kept
+    when the two-way map strays from the sample-level map (:func:`coarse_from_match`) more
+    than ``dense_auto_ratio`` times as far (:func:`coarse_disagreement`). A two-way map must
+    cover the target evenly: when a part is twice as long on the target (a neck), it pulls
+    the source's neighbourhood into it (docs/results.md, "Non-isometric pairs").
 
     Example:
         >>> from unispec_torch.matching import ShapeMatcher
@@ -38,6 +44,21 @@ def dense_from_match(
         >>> dense_from_match(result).shape == (result.source_mesh.num_vertices,)
         True
     """
+    config = getattr(result, "config", None)
+    bijective = options.pop("bijective", getattr(config, "dense_bijective", True))
+    if bijective == "auto":
+        two_way = dense_from_match(
+            result, dtype=dtype, device=device, eigenpairs=eigenpairs, bijective=True, **options
+        )
+        one_way = dense_from_match(
+            result, dtype=dtype, device=device, eigenpairs=eigenpairs, bijective=False, **options
+        )
+        ratio = getattr(config, "dense_auto_ratio", 1.1)
+        strays = coarse_disagreement(result, two_way) > ratio * coarse_disagreement(result, one_way)
+        return one_way if strays else two_way
+    if not isinstance(bijective, bool):
+        raise ConfigError(f"bijective must be True, False or 'auto', got {bijective!r}")
+    options["bijective"] = bijective
     ops = []
     for side in ("source", "target"):
         op = getattr(result, f"{side}_operators", None)
@@ -103,6 +124,33 @@ def coarse_from_match(result) -> np.ndarray:
         raise ConfigError("no source sample is matched: there is no coarse map")
     nearest = matched[np.argmin(np.asarray(distances)[matched], axis=0)]
     return matches[nearest]
+
+
+def coarse_disagreement(result, point_map) -> float:
+    """How far a vertex map strays from the sample-level map, in target sample spacings.
+
+    ``mean_v d_T(point_map[v], c(v)) / (spacing_T d_max_T)`` with ``c`` the
+    :func:`coarse_from_match` image, taken at its nearest target sample (the target's
+    ``sample_distances`` rows: no new geodesic solve). A good dense map stays within about
+    one spacing of the coarse one (FAUST_r: 0.6-0.7).
+
+    Args:
+        result: a :class:`~unispec_torch.matching.MatchResult` (with ``source`` and
+            ``target`` prepared shapes). point_map: int ``[N_s]`` target vertex per source
+            vertex.
+
+    Returns:
+        python float (>= 0).
+    """
+    target = getattr(result, "target", None)
+    if target is None or getattr(target, "sample_distances", None) is None:
+        raise ConfigError("the match result keeps no target sample distances (result.target)")
+    point_map = np.asarray(point_map, dtype=np.int64)
+    coarse = coarse_from_match(result)
+    images, inverse = np.unique(coarse, return_inverse=True)
+    nearest = np.argmin(np.asarray(target.sample_distances)[:, images], axis=0)
+    distances = np.asarray(target.sample_distances)[nearest[inverse], point_map]
+    return float(distances.mean() / (target.spacing * target.d_max))
 
 
 def _operators_of_size(operators, shape, mesh, k: int):

@@ -67,6 +67,7 @@ def relaxed_search(config: MatcherConfig) -> dict:
     (non-isometric) search."""
     return {
         "num_candidates": config.relaxed_anchor_candidates,
+        "extremity_candidates": config.relaxed_extremity_candidates,
         "tolerance": config.relaxed_anchor_tolerance,
         "grow_tolerance": config.relaxed_grow_tolerance,
         "max_triples": config.relaxed_max_triples,

@@ -363,6 +363,7 @@ def find_anchors(
     min_family: int = 3,
     one_to_one: bool = True,
     max_triples: int | None = None,
+    extremity_candidates: int = 0,
 ) -> AnchorResult:
     """Orientation-consistent anchor correspondences between two sample sets.
 
@@ -399,6 +400,8 @@ def find_anchors(
         max_triples: score at most this many consistent triples, those whose largest
             *relative* distance disagreement ``|d_S - d_T| / max(d_S, d_T)`` is smallest
             (a wide ``tolerance`` admits hundreds of thousands); None = all.
+        extremity_candidates: the first this many target samples (farthest-point order:
+            the extremities) are candidates of every feature as well, whatever their HKS.
 
     Returns:
         :class:`AnchorResult`.
@@ -439,6 +442,13 @@ def find_anchors(
     near = np.argsort(hks_dist, 1)[:, : min(num_candidates, m)]
     ci = np.repeat(features, near.shape[1])
     cj = near.reshape(-1)
+    if extremity_candidates > 0:
+        # the target's first farthest-point samples are its extremities, as the features
+        # are the source's: candidates whatever their HKS (which part proportions change)
+        ends = np.arange(min(extremity_candidates, m))
+        every = np.stack(np.meshgrid(features, ends), -1).reshape(-1, 2)
+        pairs = np.unique(np.concatenate([np.stack([ci, cj], 1), every]), axis=0)
+        ci, cj = pairs[:, 0], pairs[:, 1]
     x, y, z, num_triples = _candidate_triples(
         dist_s, dist_t, frames_s if use_orientation else None, frames_t, ci, cj, tolerance
     )

@@ -90,14 +90,17 @@ class MatcherConfig:
     Non-isometric retry (:meth:`~unispec_torch.matching.ShapeMatcher.match`): when the final
     map's orientation agreement is below ``relaxed_anchors_below`` (None = never), the anchors
     are searched again for parts of other proportions (triples consistent within
-    ``relaxed_anchor_tolerance``, ``relaxed_anchor_candidates`` HKS candidates per feature, at
-    most ``relaxed_max_triples`` scored, growth within ``relaxed_grow_tolerance``, many-to-one
+    ``relaxed_anchor_tolerance``, ``relaxed_anchor_candidates`` HKS candidates per feature and
+    the target's first ``relaxed_extremity_candidates`` samples whatever their HKS, at most
+    ``relaxed_max_triples`` scored, growth within ``relaxed_grow_tolerance``, many-to-one
     induced maps) and stages 3-4 run again; that map is kept when it keeps both the
     orientation and the mean curvature better.
 
     Dense step (:func:`~unispec_torch.dense.dense_from_match`): ``dense_eigenpairs``
     eigenpairs per mesh for ZoomOut (None = the matcher's ``num_eigenpairs``; more are
-    computed on demand).
+    computed on demand), ``dense_bijective`` (ZoomOut's two-way point maps: True, False or
+    ``"auto"``: both, the one-way map kept when the two-way map strays from the sample-level
+    map ``dense_auto_ratio`` times as far).
 
     Execution: ``device``, ``dtype`` (``"float64"`` or ``"float32"``), ``num_threads``
     (torch intra-op threads; None = leave as is), ``prepare_workers`` (2: the two meshes of a
@@ -156,10 +159,13 @@ class MatcherConfig:
     second_opinion_orientation: float = 0.1
     relaxed_anchors_below: float | None = 0.8
     relaxed_anchor_tolerance: float = 0.35
-    relaxed_anchor_candidates: int = 20
+    relaxed_anchor_candidates: int = 6
+    relaxed_extremity_candidates: int = 24
     relaxed_grow_tolerance: float = 0.15
     relaxed_max_triples: int = 20000
     dense_eigenpairs: int | None = 100
+    dense_bijective: bool | str = "auto"
+    dense_auto_ratio: float = 1.1
     device: str = "cpu"
     dtype: str = "float64"
     num_threads: int | None = None
@@ -203,6 +209,7 @@ class MatcherConfig:
             "spectral_subset",
             "family_queries",
             "relaxed_anchor_candidates",
+            "relaxed_extremity_candidates",
             "relaxed_max_triples",
         ):
             check_positive_int(getattr(self, name), name)
@@ -238,6 +245,12 @@ class MatcherConfig:
             raise ConfigError(f"relaxed_anchors_below must be None or in [0, 1], got {below!r}")
         if self.dense_eigenpairs is not None:
             check_positive_int(self.dense_eigenpairs, "dense_eigenpairs")
+        if self.dense_bijective not in (True, False, "auto"):
+            raise ConfigError(
+                f"dense_bijective must be True, False or 'auto', got {self.dense_bijective!r}"
+            )
+        if not (np.isfinite(self.dense_auto_ratio) and self.dense_auto_ratio >= 1):
+            raise ConfigError(f"dense_auto_ratio must be >= 1, got {self.dense_auto_ratio!r}")
         scale = self.family_curvature_scale
         if scale is not None and not (np.isfinite(scale) and scale > 0):
             raise ConfigError(f"family_curvature_scale must be None or > 0, got {scale!r}")
