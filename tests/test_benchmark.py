@@ -44,6 +44,8 @@ def test_rows_resume_and_summary(tmp_path, collection):
         assert 0 < row["auc"] <= 1 and 0 <= row["flip_rate"] <= 1 or math.isnan(row["flip_rate"])
         assert 0.5 < row["curvature_agreement"] <= 1.0
         assert 0.6 < row["orientation"] <= 1.0  # the final map keeps the surface orientation
+        # the sample-level map is scored too; the dense map refines it
+        assert row["mean_error"] < row["coarse_error"] < CATASTROPHIC
     assert set(curves) == {"animal0->animal1", "animal1->animal0"}
     assert all(curve.shape == (101,) for curve in curves.values())
     # resumed: nothing left to do, the CSV keeps its rows
@@ -57,6 +59,7 @@ def test_rows_resume_and_summary(tmp_path, collection):
     assert summary["pairs"] == 2 and summary["failed"] == 0 and summary["catastrophic"] == 0
     assert summary["worst"][1] == max(row["mean_error"] for row in again)
     assert "2 pairs (0 failed)" in format_summary(summary)
+    assert summary["worse_than_coarse"] == 0 and "sample-level map" in format_summary(summary)
 
 
 def test_errors_become_rows(tmp_path, collection):

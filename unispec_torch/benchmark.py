@@ -16,6 +16,7 @@ sqrt(area): a whole-body flip or a random map; a good map is about 0.02).
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import math
 import os
@@ -131,9 +132,10 @@ def score_pair(
         solver = GeodesicSolver(result.target_mesh)
         errors = template_point_errors(solver, predicted, to_mesh_t, sym_target=sym)
         if dense:  # the sample-level map's error: what the dense step should not exceed
-            coarse = coarse_from_match(result)
-            coarse = np.where(to_mesh_s >= 0, coarse[np.maximum(to_mesh_s, 0)], -1)
-            score.coarse_error = template_point_errors(solver, coarse, to_mesh_t).mean
+            with contextlib.suppress(ConfigError):  # no matched sample: NaN, the row stays
+                coarse = coarse_from_match(result)
+                coarse = np.where(to_mesh_s >= 0, coarse[np.maximum(to_mesh_s, 0)], -1)
+                score.coarse_error = template_point_errors(solver, coarse, to_mesh_t).mean
     except UnispecError as exc:
         score.status = f"error: {type(exc).__name__}: {exc}"
         score.seconds = time.perf_counter() - start
@@ -309,7 +311,8 @@ def summarize_results(rows: Iterable[dict]) -> dict:
     """Collection summary: ``pairs``, ``failed``, ``mean``, ``median``, ``worst`` (name,
     error), ``catastrophic`` (count above :data:`CATASTROPHIC`), ``flip_rate`` (mean),
     ``auc`` (mean), ``doubtful`` (count) and how many of the catastrophic pairs were flagged
-    doubtful, ``seconds`` (sum)."""
+    doubtful, ``coarse`` (mean sample-level error, dense runs) and ``worse_than_coarse``
+    (pairs whose dense map scored worse than it), ``seconds`` (sum)."""
     rows = list(rows)
     ok = [
         row for row in rows if row.get("status", "ok") == "ok" and math.isfinite(row["mean_error"])
@@ -331,6 +334,12 @@ def summarize_results(rows: Iterable[dict]) -> dict:
         "catastrophic": len(bad),
         "catastrophic_flagged": sum(bool(row["doubtful"]) for row in bad),
         "doubtful": sum(bool(row["doubtful"]) for row in ok),
+        "coarse": mean("coarse_error"),
+        "worse_than_coarse": sum(
+            row["mean_error"] > row["coarse_error"]
+            for row in ok
+            if math.isfinite(row.get("coarse_error", math.nan))
+        ),
         "flip_rate": mean("flip_rate"),
         "auc": mean("auc"),
         "seconds": float(sum(row["seconds"] for row in rows if math.isfinite(row["seconds"]))),
@@ -341,13 +350,20 @@ def format_summary(summary: dict, label: str = "") -> str:
     """One readable block (errors x100, as the field's tables print them)."""
     worst = summary["worst"]
     worst_text = f"{worst[0]} {100 * worst[1]:.2f}" if worst else "-"
+    coarse = summary.get("coarse", math.nan)
+    coarse_text = (
+        f"sample-level map {100 * coarse:.2f} (dense map worse on "
+        f"{summary['worse_than_coarse']}); "
+        if math.isfinite(coarse)
+        else ""
+    )
     return (
         f"{label}{summary['pairs']} pairs ({summary['failed']} failed): mean "
         f"{100 * summary['mean']:.2f}, median {100 * summary['median']:.2f}, worst "
         f"{worst_text} (x100, geodesic error / sqrt(area)); catastrophic (> "
         f"{100 * CATASTROPHIC:.0f}): {summary['catastrophic']} "
         f"({summary['catastrophic_flagged']} flagged doubtful); doubtful {summary['doubtful']}; "
-        f"flip rate {summary['flip_rate']:.3f}; AUC {summary['auc']:.3f}; "
+        f"{coarse_text}flip rate {summary['flip_rate']:.3f}; AUC {summary['auc']:.3f}; "
         f"{summary['seconds']:.0f} s of pair time"
     )
 

@@ -56,3 +56,23 @@ def test_auto_bijective_keeps_the_map_closer_to_the_sample_level_map():
     np.testing.assert_array_equal(dense_from_match(result, final_size=40), two_way)
     with pytest.raises(ConfigError, match="bijective"):
         dense_from_match(result, bijective="sometimes")
+    with pytest.raises(ConfigError, match="point_map"):
+        coarse_disagreement(result, np.full(source.num_vertices, -1))
+
+
+def test_auto_bijective_takes_the_one_way_map_when_the_two_way_map_strays(monkeypatch):
+    import unispec_torch.dense.from_match as from_match
+    from unispec_torch.matching import ShapeMatcher
+
+    source, target = synthetic_pair(0, resolution=1)
+    result = ShapeMatcher(num_samples=60).match(source, target)
+    one_way = from_match.dense_from_match(result, bijective=False, final_size=40)
+    calls = []
+
+    def strays(result, point_map):  # the two-way map (asked first) strays far
+        calls.append(point_map)
+        return 10.0 if len(calls) == 1 else 1.0
+
+    monkeypatch.setattr(from_match, "coarse_disagreement", strays)
+    np.testing.assert_array_equal(from_match.dense_from_match(result, final_size=40), one_way)
+    assert len(calls) == 2

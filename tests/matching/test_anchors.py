@@ -71,9 +71,28 @@ def test_max_triples_caps_the_scored_triples(synthetic_frames):
         pairwise, pairwise, hks, hks, frames, frames, tolerance=0.3, max_triples=500,
         one_to_one=False,
     )
-    assert wide.num_oriented > 500 and capped.num_oriented == 500
+    assert wide.num_oriented > 500 and capped.num_oriented == wide.num_oriented
+    assert capped.num_scored == 500 and wide.num_scored == wide.num_oriented
     err = dist[capped.source, samples[capped.target]] / dist.max()
     assert err.max() < 0.05  # the exact triples (disagreement 0) survive the cap
+    with pytest.raises(ConfigError, match="max_triples"):
+        find_anchors(pairwise, pairwise, hks, hks, frames, frames, max_triples=0)
+
+
+def test_extremity_candidates_find_targets_the_hks_ranks_far(synthetic_frames):
+    """Signatures that point every feature at the wrong target: the extremity candidates
+    (the first farthest-point samples of the target) still contain the right ones."""
+    source, samples, dist, frames, pairwise, _ = synthetic_frames
+    rng = np.random.default_rng(3)
+    hks_s, hks_t = rng.normal(size=(60, 8)), rng.normal(size=(60, 8))  # uninformative
+    found = find_anchors(
+        pairwise, pairwise, hks_s, hks_t, frames, frames, num_candidates=1,
+        extremity_candidates=16,
+    )
+    err = dist[found.source, samples[found.target]] / dist.max()
+    assert np.median(err) < 0.05
+    with pytest.raises(ConfigError, match="extremity_candidates"):
+        find_anchors(pairwise, pairwise, hks_s, hks_t, frames, frames, extremity_candidates=-1)
 
 
 def test_orientation_term_tells_a_sample_from_its_mirror_twin(synthetic_frames):

@@ -40,14 +40,39 @@ def test_retry_replaces_a_failed_map_when_it_is_better(long_legged_pair):
     assert not any("relaxed anchors" in m for m in strict.anchors.messages)
     message = retried.anchors.messages[-1]
     assert message.startswith("relaxed anchors") and "relaxed_anchors" in retried.timings
-    if "relaxed map kept" in message:  # the rule: better on both ground-truth-free signals
-        assert retried.quality.orientation > strict.quality.orientation
-        assert retried.quality.descriptor_agreement > strict.quality.descriptor_agreement
     # the strict search fails on these proportions (a turned-round map: its true extremity
     # triples disagree by up to 0.3 d_max, their HKS rank 35-74th); the relaxed one does not
     assert _coarse_error(strict, target) > 0.3
     assert "relaxed map kept" in message
+    # the rule: better on both ground-truth-free signals
+    assert retried.quality.orientation > strict.quality.orientation
+    assert retried.quality.descriptor_agreement > strict.quality.descriptor_agreement
     assert _coarse_error(retried, target) < 0.1
+
+
+def test_retry_mechanics_on_a_near_isometric_pair():
+    """A good pair: no retry by default (the same matches as with it switched off); forced,
+    the retry is timed, reported, counted in the totals, and the batch path agrees."""
+    from unispec_torch.mesh.synthetic import synthetic_pair
+
+    source, target = synthetic_pair(0, resolution=1)
+    options = {"num_samples": 60, "num_eigenpairs": 30}
+    default = ShapeMatcher(**options).match(source, target)
+    off = ShapeMatcher(relaxed_anchors_below=None, **options).match(source, target)
+    assert default.quality.orientation >= 0.8  # not retried
+    np.testing.assert_array_equal(default.matches, off.matches)
+    assert "relaxed_anchors" not in default.timings
+    forced = ShapeMatcher(relaxed_anchors_below=1.0, **options)
+    retried = forced.match(source, target)
+    assert retried.anchors.messages[-1].startswith("relaxed anchors")
+    assert retried.anchors.messages[: len(off.anchors.messages)] == off.anchors.messages
+    assert 0 < retried.timings["relaxed_anchors"] <= retried.timings["total"]
+    if "first map kept" in retried.anchors.messages[-1]:
+        np.testing.assert_array_equal(retried.matches, off.matches)
+    (batched,) = forced.match_batch([(source, target)])
+    np.testing.assert_array_equal(batched.matches, retried.matches)
+    # the paper preset keeps the paper's pipeline: no retry
+    assert ShapeMatcher("paper").config.relaxed_anchors_below is None
 
 
 def test_coarse_map_is_the_match_of_the_nearest_matched_sample():

@@ -18,9 +18,10 @@ non-isometry"), and :func:`write_template_collection` writes the FAUST_r layout
 (``NAME.off``, ``corres/NAME.vts``, ``corres/NAME.sym.vts``, ``pairs.txt``) that
 :class:`~unispec_torch.data.ShapeCollection` and ``python -m unispec_torch benchmark`` read.
 
-The smooth ramp of every deformation is ``r(t) = w softplus(t / w)``: ``r' = sigmoid(t / w)``
+The smooth ramp of the stretches is ``r(t) = w softplus(t / w)``: ``r' = sigmoid(t / w)``
 lies in ``(0, 1)``, so a displacement ``(s - 1) r`` along the coordinate it depends on has
-derivative ``1 + (s - 1) sigmoid > 0`` for ``s > 0`` (the map is injective) and is ``C^inf``.
+derivative ``1 + (s - 1) sigmoid > 0`` for ``s > 0`` (the map is injective) and is ``C^inf``
+(each function's docstring gives its own bound).
 
 Example:
     >>> import numpy as np
@@ -97,7 +98,9 @@ def stretch_outward(
     """Stretch what lies farther than ``offset`` from the plane ``x . a = centre`` (arms).
 
     ``d = x . a - centre``; ``x' = x + (s - 1) (r(d - offset) - r(-d - offset)) a``: an odd,
-    smooth displacement that lengthens both sides alike.
+    smooth displacement that lengthens both sides alike; its derivative
+    ``1 + (s - 1)(sigmoid((d - offset) / w) + sigmoid((-d - offset) / w))`` stays between 1
+    and ``s`` (for ``offset >= 0``), so the map is injective.
 
     Args:
         vertices: float ``[N, 3]``. axis: normal of the mid-plane (the lateral direction).
@@ -107,6 +110,8 @@ def stretch_outward(
         float64 ``[N, 3]``.
     """
     _check(factor, width)
+    if not (np.isfinite(offset) and offset >= 0):  # the two ramps overlap for offset < 0
+        raise ConfigError(f"offset must be finite and >= 0, got {offset!r}")
     vertices = np.asarray(vertices, dtype=np.float64)
     a = _unit(axis)
     d = vertices @ a - centre
@@ -117,9 +122,10 @@ def stretch_outward(
 def thicken(vertices, *, axis, low: float, high: float, factor: float, width: float) -> np.ndarray:
     """Scale the distance to the shape's ``axis`` line by up to ``factor`` between two levels.
 
-    ``x' = c + (t a) + (1 + (s - 1) b(t)) (x - c - t a)`` with ``c`` the centroid, ``t`` the
-    level along ``axis`` and ``b`` a smooth band (the product of two logistic steps at ``low``
-    and ``high``). The level is kept and the radial factor is positive, so the map is injective.
+    ``x' = c + (t a) + (1 + (s - 1) b(x . a)) (x - c - t a)`` with ``c`` the centroid,
+    ``t = (x - c) . a`` and ``b`` a smooth band of the absolute level ``x . a`` (the product
+    of two logistic steps at ``low`` and ``high``, in the vertices' units). The level is kept
+    and the radial factor is positive, so the map is injective.
 
     Returns:
         float64 ``[N, 3]``.
@@ -142,7 +148,8 @@ def remesh_with_points(mesh, points, num_vertices: int, *, seed: int = 0, mirror
 
     Args:
         mesh: :class:`~unispec_torch.mesh.TriMesh`.
-        points: int ``[G]`` vertex of ``mesh`` at each template point (0-based).
+        points: int ``[G]`` vertex of ``mesh`` at each template point (0-based; -1 =
+            unknown, kept).
         num_vertices: vertices of the new mesh (about). mirror: optional int ``[G]``, the
             vertex at each point's mirror.
 
@@ -153,8 +160,12 @@ def remesh_with_points(mesh, points, num_vertices: int, *, seed: int = 0, mirror
     from unispec_torch.pairs import remesh
 
     coarse, _, cell = remesh(mesh, num_vertices, seed=seed)
-    mirrored = None if mirror is None else cell[np.asarray(mirror, dtype=np.int64)]
-    return coarse, cell[np.asarray(points, dtype=np.int64)], mirrored
+
+    def carried(indices):  # -1 (a point the loader dropped) stays -1
+        indices = np.asarray(indices, dtype=np.int64)
+        return np.where(indices >= 0, cell[np.maximum(indices, 0)], -1)
+
+    return coarse, carried(points), None if mirror is None else carried(mirror)
 
 
 def map_distortion(
@@ -202,6 +213,10 @@ def write_template_collection(
     Returns:
         the root as a :class:`~pathlib.Path`.
     """
+    pairs = list(pairs)
+    unknown = sorted({n for pair in pairs for n in pair} - set(shapes))
+    if unknown:
+        raise ConfigError(f"pairs name shapes that were not given: {unknown}")
     root = Path(root)
     (root / "corres").mkdir(parents=True, exist_ok=True)
     for name, (mesh, points, mirror) in shapes.items():
@@ -209,9 +224,5 @@ def write_template_collection(
         np.savetxt(root / "corres" / f"{name}.vts", np.asarray(points) + 1, fmt="%d")
         if mirror is not None:
             np.savetxt(root / "corres" / f"{name}.sym.vts", np.asarray(mirror) + 1, fmt="%d")
-    pairs = list(pairs)
-    unknown = sorted({n for pair in pairs for n in pair} - set(shapes))
-    if unknown:
-        raise ConfigError(f"pairs name shapes that were not given: {unknown}")
     (root / "pairs.txt").write_text("".join(f"{s}\t{t}\n" for s, t in pairs))
     return root

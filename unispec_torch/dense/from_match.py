@@ -56,6 +56,8 @@ def dense_from_match(
         ratio = getattr(config, "dense_auto_ratio", 1.1)
         strays = coarse_disagreement(result, two_way) > ratio * coarse_disagreement(result, one_way)
         return one_way if strays else two_way
+    if isinstance(bijective, np.bool_):
+        bijective = bool(bijective)
     if not isinstance(bijective, bool):
         raise ConfigError(f"bijective must be True, False or 'auto', got {bijective!r}")
     options["bijective"] = bijective
@@ -147,6 +149,12 @@ def coarse_disagreement(result, point_map) -> float:
         raise ConfigError("the match result keeps no target sample distances (result.target)")
     point_map = np.asarray(point_map, dtype=np.int64)
     coarse = coarse_from_match(result)
+    if point_map.shape != coarse.shape or (point_map < 0).any():
+        raise ConfigError(
+            f"point_map must hold a target vertex for each of the {len(coarse)} source "
+            f"vertices, got shape {point_map.shape}"
+            + (" with -1 entries" if point_map.shape == coarse.shape else "")
+        )
     images, inverse = np.unique(coarse, return_inverse=True)
     nearest = np.argmin(np.asarray(target.sample_distances)[:, images], axis=0)
     distances = np.asarray(target.sample_distances)[nearest[inverse], point_map]

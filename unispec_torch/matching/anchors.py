@@ -74,12 +74,14 @@ class AnchorResult:
         source: int64 ``[k]`` anchor sample indices on the source (rows of ``dist_s``).
         target: int64 ``[k]`` the matching target sample indices.
         sample_map: int64 ``[n]``: the map induced by the anchors (target sample per source
-            sample, a linear assignment on their geodesic field).
+            sample: a linear assignment on their geodesic field, or the nearest field with
+            ``one_to_one=False``).
         distortion: mean geodesic distortion of ``sample_map`` (in units of ``d_max``).
         orientation: fraction of well-conditioned sample triples whose orientation
             ``sample_map`` keeps (about 0.8-0.9 for a correct map, 0.1-0.2 for a mirror).
         num_candidates: candidate pairs considered; num_triples: triples consistent in
-            distances; num_oriented: of those, consistent in orientation.
+            distances; num_oriented: of those, consistent in orientation; num_scored: of
+            those, scored (all unless ``max_triples`` capped them).
         num_proposed: anchors proposed while growing the winning set; num_rejected: of
             those, rejected (distortion or orientation) or pruned.
         messages: what the search decided (e.g. which family won and by how much).
@@ -104,6 +106,7 @@ class AnchorResult:
     num_families: int = 1
     twin_margin: float = float("nan")
     alternative: AnchorResult | None = None
+    num_scored: int = 0
 
     @property
     def num_anchors(self) -> int:
@@ -432,6 +435,12 @@ def find_anchors(
         )
     if min(n, m) < 3:
         raise ConfigError(f"anchors need at least 3 samples per shape, got {n} and {m}")
+    if max_triples is not None and not (
+        isinstance(max_triples, (int, np.integer)) and max_triples >= 1
+    ):
+        raise ConfigError(f"max_triples must be None or an int >= 1, got {max_triples!r}")
+    if extremity_candidates < 0:
+        raise ConfigError(f"extremity_candidates must be >= 0, got {extremity_candidates!r}")
     if num_features < 3 or num_candidates < 1 or max_anchors < 3:
         raise ConfigError(
             f"num_features >= 3, num_candidates >= 1, max_anchors >= 3 required, got "
@@ -472,6 +481,7 @@ def find_anchors(
             0,
             messages,
         )
+    num_oriented = len(x)
     if max_triples is not None and len(x) > max_triples:
         keep = np.argsort(_relative_disagreement(dist_s, dist_t, ci, cj, x, y, z))[:max_triples]
         x, y, z = x[keep], y[keep], z[keep]
@@ -539,7 +549,8 @@ def find_anchors(
             orientation=orientation_agreement(frames_s, frames_t, sample_map, dist_s),
             num_candidates=len(ci),
             num_triples=num_triples,
-            num_oriented=len(x),
+            num_oriented=num_oriented,
+            num_scored=len(x),
             num_proposed=proposed,
             num_rejected=rejected,
             messages=extra_messages,

@@ -209,7 +209,6 @@ class MatcherConfig:
             "spectral_subset",
             "family_queries",
             "relaxed_anchor_candidates",
-            "relaxed_extremity_candidates",
             "relaxed_max_triples",
         ):
             check_positive_int(getattr(self, name), name)
@@ -238,6 +237,9 @@ class MatcherConfig:
                 isinstance(value, (int, float)) and np.isfinite(value) and 0 <= value <= 1
             ):
                 raise ConfigError(f"{name} must be a number in [0, 1], got {value!r}")
+        ends = self.relaxed_extremity_candidates
+        if isinstance(ends, bool) or not (isinstance(ends, (int, np.integer)) and ends >= 0):
+            raise ConfigError(f"relaxed_extremity_candidates must be an int >= 0, got {ends!r}")
         below = self.relaxed_anchors_below
         if below is not None and not (
             not isinstance(below, bool) and np.isfinite(below) and 0 <= below <= 1
@@ -245,10 +247,7 @@ class MatcherConfig:
             raise ConfigError(f"relaxed_anchors_below must be None or in [0, 1], got {below!r}")
         if self.dense_eigenpairs is not None:
             check_positive_int(self.dense_eigenpairs, "dense_eigenpairs")
-        if self.dense_bijective not in (True, False, "auto"):
-            raise ConfigError(
-                f"dense_bijective must be True, False or 'auto', got {self.dense_bijective!r}"
-            )
+        check_choice(self.dense_bijective, "dense_bijective", (True, False, "auto"))
         if not (np.isfinite(self.dense_auto_ratio) and self.dense_auto_ratio >= 1):
             raise ConfigError(f"dense_auto_ratio must be >= 1, got {self.dense_auto_ratio!r}")
         scale = self.family_curvature_scale
@@ -268,6 +267,8 @@ PRESETS: dict[str, dict] = {
         refine=False,
         outliers=False,
         assignment_orientation_weight=0.0,
+        relaxed_anchors_below=None,
+        dense_bijective=True,
     ),
     # chosen by measurement (docs/results.md, "Why the defaults"; notes/issue-4.md)
     "default": dict(),

@@ -17,6 +17,7 @@ import dataclasses
 import time
 import warnings
 
+import numpy as np
 import torch
 
 from unispec_torch._threads import single_blas_thread, torch_threads
@@ -121,8 +122,7 @@ class ShapeMatcher:
         ours, theirs = result.quality.descriptor_agreement, rival.quality.descriptor_agreement
         better, decisive = prefer_runner_up(result.quality, rival.quality, cfg)
         winner = rival if better else result
-        winner.timings["second_opinion"] = other.timings["second_opinion"]
-        winner.timings["total"] = rival.timings["total"]
+        _carry_totals(winner, rival, ("second_opinion", "second_opinion_cpu"))
         kept = "runner-up" if winner is rival else "anchor winner"
         winner.quality.second_opinion = (
             f"second opinion: curvature agreement {ours:.3f} (anchor winner) against "
@@ -146,13 +146,21 @@ class ShapeMatcher:
         samples onto the longer legs (docs/results.md, "Non-isometric pairs")."""
         cfg, quality = self.config, result.quality
         below = cfg.relaxed_anchors_below
-        if below is None or quality is None or not quality.orientation < below:
+        if (
+            below is None
+            or not cfg.use_orientation  # the rule compares orientation agreements
+            or quality is None
+            or not quality.orientation < below
+            or not np.isfinite(quality.descriptor_agreement)
+        ):
             return result
         timings = dict(result.timings)
-        with stopwatch(timings, "relaxed_anchors"), single_blas_thread():
-            anchors = pair_anchors(pair.source, pair.target, cfg, pair.descriptor, relaxed=True)
-        other = dataclasses.replace(pair, anchors=anchors, timings=timings)
         with stopwatch(timings, "relaxed_anchors"):
+            with single_blas_thread():
+                anchors = pair_anchors(
+                    pair.source, pair.target, cfg, pair.descriptor, relaxed=True
+                )
+            other = dataclasses.replace(pair, anchors=anchors, timings=timings)
             (assignment,) = correspond([other], cfg)
             refined = refine_and_reject(other, assignment, cfg)
         rival = MatchResult.from_stages(other, assignment, refined, cfg)
@@ -161,15 +169,16 @@ class ShapeMatcher:
             and rival.quality.descriptor_agreement > quality.descriptor_agreement
         )
         winner = rival if better else result
-        winner.timings["relaxed_anchors"] = timings["relaxed_anchors"]
-        winner.timings["total"] = rival.timings["total"]
+        _carry_totals(winner, rival, ("relaxed_anchors", "relaxed_anchors_cpu"))
         message = (
             f"relaxed anchors (orientation {quality.orientation:.3f} < {below}): orientation "
             f"{rival.quality.orientation:.3f}, curvature agreement "
             f"{rival.quality.descriptor_agreement:.3f} against {quality.orientation:.3f}, "
             f"{quality.descriptor_agreement:.3f}; {'relaxed' if better else 'first'} map kept"
         )
-        winner.anchors.messages.append(message)
+        # one history: the first search's messages (twins, second opinion), then the retry's
+        kept = list(rival.anchors.messages) if better else []
+        winner.anchors.messages = [*result.anchors.messages, *kept, message]
         return winner
 
     def match_batch(self, pairs) -> list[MatchResult]:
@@ -217,6 +226,14 @@ def prefer_runner_up(ours, theirs, config: MatcherConfig) -> tuple[bool, bool]:
     decisive = abs(b - a) > config.doubt_twin_margin * max(a, b)
     oriented = theirs.orientation - ours.orientation > config.second_opinion_orientation
     return bool(b > a and (decisive or oriented)), bool(decisive)
+
+
+def _carry_totals(winner: MatchResult, rival: MatchResult, keys) -> None:
+    """A rival's extra stage timings and the totals (which include its work) onto the kept
+    result, whichever of the two it is."""
+    for key in (*keys, "total", "total_cpu"):
+        if key in rival.timings:
+            winner.timings[key] = rival.timings[key]
 
 
 def _warn_if_doubtful(result: MatchResult) -> MatchResult:
