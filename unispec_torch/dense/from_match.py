@@ -31,9 +31,10 @@ def dense_from_match(
     for about 2 x 10 CPU-s of eigensolves on 28K vertices. Other options are those of
     :func:`dense_correspondence`; ``bijective`` (ZoomOut's two-way point maps) may also be
     ``"auto"`` (the default where the result carries a config whose ``dense_bijective`` says
-    so): the two-way map and the one-way map are both computed, and the one-way map is kept
-    when the two-way map strays from the sample-level map (:func:`coarse_from_match`) more
-    than ``dense_auto_ratio`` times as far (:func:`coarse_disagreement`). A two-way map must
+    so): when the two-way map strays from the sample-level map (:func:`coarse_from_match`) by
+    more than ``dense_auto_above`` sample spacings (:func:`coarse_disagreement`), the one-way
+    map is computed too and kept when the two-way map strays more than ``dense_auto_ratio``
+    times as far. A two-way map must
     cover the target evenly: when a part is twice as long on the target (a neck), it pulls
     the source's neighbourhood into it (docs/results.md, "Non-isometric pairs").
 
@@ -50,12 +51,14 @@ def dense_from_match(
         two_way = dense_from_match(
             result, dtype=dtype, device=device, eigenpairs=eigenpairs, bijective=True, **options
         )
+        strayed = coarse_disagreement(result, two_way)
+        if strayed <= getattr(config, "dense_auto_above", 0.8):
+            return two_way  # close to the sample-level map: no second ZoomOut
         one_way = dense_from_match(
             result, dtype=dtype, device=device, eigenpairs=eigenpairs, bijective=False, **options
         )
         ratio = getattr(config, "dense_auto_ratio", 1.1)
-        strays = coarse_disagreement(result, two_way) > ratio * coarse_disagreement(result, one_way)
-        return one_way if strays else two_way
+        return one_way if strayed > ratio * coarse_disagreement(result, one_way) else two_way
     if isinstance(bijective, np.bool_):
         bijective = bool(bijective)
     if not isinstance(bijective, bool):

@@ -99,8 +99,9 @@ class MatcherConfig:
     Dense step (:func:`~unispec_torch.dense.dense_from_match`): ``dense_eigenpairs``
     eigenpairs per mesh for ZoomOut (None = the matcher's ``num_eigenpairs``; more are
     computed on demand), ``dense_bijective`` (ZoomOut's two-way point maps: True, False or
-    ``"auto"``: both, the one-way map kept when the two-way map strays from the sample-level
-    map ``dense_auto_ratio`` times as far).
+    ``"auto"``: when the two-way map strays from the sample-level map by more than
+    ``dense_auto_above`` target sample spacings, the one-way map too, kept when the two-way
+    map strays ``dense_auto_ratio`` times as far).
 
     Execution: ``device``, ``dtype`` (``"float64"`` or ``"float32"``), ``num_threads``
     (torch intra-op threads; None = leave as is), ``prepare_workers`` (2: the two meshes of a
@@ -166,6 +167,7 @@ class MatcherConfig:
     dense_eigenpairs: int | None = 100
     dense_bijective: bool | str = "auto"
     dense_auto_ratio: float = 1.1
+    dense_auto_above: float = 0.8
     device: str = "cpu"
     dtype: str = "float64"
     num_threads: int | None = None
@@ -200,6 +202,7 @@ class MatcherConfig:
             "anchor_tolerance",
             "relaxed_anchor_tolerance",
             "relaxed_grow_tolerance",
+            "dense_auto_above",
         ):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
