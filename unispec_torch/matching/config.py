@@ -93,7 +93,8 @@ class MatcherConfig:
     ``relaxed_anchor_tolerance``, ``relaxed_anchor_candidates`` HKS candidates per feature and
     the target's first ``relaxed_extremity_candidates`` samples whatever their HKS, at most
     ``relaxed_max_triples`` scored, growth within ``relaxed_grow_tolerance``, many-to-one
-    induced maps) and stages 3-4 run again; that map is kept when it keeps both the
+    induced maps); when that anchor map's distortion is below ``relaxed_distortion_ratio`` of
+    the first one's, stages 3-4 run again and that map is kept when it keeps both the
     orientation and the mean curvature better.
 
     Dense step (:func:`~unispec_torch.dense.dense_from_match`): ``dense_eigenpairs``
@@ -164,6 +165,7 @@ class MatcherConfig:
     relaxed_extremity_candidates: int = 24
     relaxed_grow_tolerance: float = 0.15
     relaxed_max_triples: int = 20000
+    relaxed_distortion_ratio: float = 0.5
     dense_eigenpairs: int | None = 100
     dense_bijective: bool | str = "auto"
     dense_auto_ratio: float = 1.1
@@ -203,6 +205,7 @@ class MatcherConfig:
             "relaxed_anchor_tolerance",
             "relaxed_grow_tolerance",
             "dense_auto_above",
+            "relaxed_distortion_ratio",
         ):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):

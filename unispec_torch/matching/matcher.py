@@ -140,7 +140,9 @@ class ShapeMatcher:
         """When the final map keeps the orientation poorly (below ``relaxed_anchors_below``),
         search the anchors again for parts of other proportions (:func:`~unispec_torch.
         matching.anchoring.pair_anchors` ``relaxed=True``), run stages 3-4 on them and keep
-        the map that keeps both the orientation and the mean curvature better. The strict
+        the map that keeps both the orientation and the mean curvature better; stages 3-4 run
+        only when the relaxed anchor map is clearly less distorted (``relaxed_distortion_ratio``
+        of the first), else they would repeat the first map at a cost. The strict
         search rejects every true anchor triple when limbs are twice as long (their
         distances differ by 0.1-0.3 ``d_max``), and a bijective induced map must send body
         samples onto the longer legs (docs/results.md, "Non-isometric pairs")."""
@@ -155,11 +157,23 @@ class ShapeMatcher:
         ):
             return result
         timings = dict(result.timings)
-        with stopwatch(timings, "relaxed_anchors"):
-            with single_blas_thread():
-                anchors = pair_anchors(
-                    pair.source, pair.target, cfg, pair.descriptor, relaxed=True
-                )
+        with stopwatch(timings, "relaxed_anchors"), single_blas_thread():
+            anchors = pair_anchors(pair.source, pair.target, cfg, pair.descriptor, relaxed=True)
+        head = f"relaxed anchors (orientation {quality.orientation:.3f} < {below})"
+        if not anchors.distortion < cfg.relaxed_distortion_ratio * pair.anchors.distortion:
+            # the same kind of anchor map, no less distorted: stages 3-4 would repeat the first
+            for key in ("relaxed_anchors", "relaxed_anchors_cpu"):
+                result.timings[key] = timings[key]
+                total = "total" if key == "relaxed_anchors" else "total_cpu"
+                if total in result.timings:
+                    result.timings[total] += timings[key]
+            result.anchors.messages = [
+                *result.anchors.messages,
+                f"{head}: distortion {anchors.distortion:.4f} against "
+                f"{pair.anchors.distortion:.4f}; first map kept",
+            ]
+            return result
+        with stopwatch(timings, "relaxed_stages"):
             other = dataclasses.replace(pair, anchors=anchors, timings=timings)
             (assignment,) = correspond([other], cfg)
             refined = refine_and_reject(other, assignment, cfg)
@@ -169,9 +183,11 @@ class ShapeMatcher:
             and rival.quality.descriptor_agreement > quality.descriptor_agreement
         )
         winner = rival if better else result
-        _carry_totals(winner, rival, ("relaxed_anchors", "relaxed_anchors_cpu"))
+        keys = ("relaxed_anchors", "relaxed_anchors_cpu", "relaxed_stages", "relaxed_stages_cpu")
+        _carry_totals(winner, rival, keys)
         message = (
-            f"relaxed anchors (orientation {quality.orientation:.3f} < {below}): orientation "
+            f"{head}: distortion {anchors.distortion:.4f} against "
+            f"{pair.anchors.distortion:.4f}; orientation "
             f"{rival.quality.orientation:.3f}, curvature agreement "
             f"{rival.quality.descriptor_agreement:.3f} against {quality.orientation:.3f}, "
             f"{quality.descriptor_agreement:.3f}; {'relaxed' if better else 'first'} map kept"
