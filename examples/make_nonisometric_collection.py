@@ -14,7 +14,7 @@ Families of pairs (see :mod:`unispec_torch.data.nonisometric`), every shape reme
 - ``lion_cat``: the shared lion -> cat pair with its many-to-one ground truth.
 
 ``OUTPUT_DIR/degrees.csv`` lists each pair with its family, what was changed and its measured
-distortion (:func:`~unispec_torch.data.nonisometric.map_distortion`: 0 for an isometry).
+distortion (:func:`~unispec_torch.data.nonisometric.ground_truth_distortion`: 0 for an isometry).
 """
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ import numpy as np  # noqa: E402
 from tqdm.auto import tqdm  # noqa: E402
 
 from unispec_torch.data.nonisometric import (  # noqa: E402
-    map_distortion,
+    ground_truth_distortion,
     remesh_with_points,
     stretch_below,
     stretch_outward,
@@ -225,7 +225,7 @@ def main():
         for family, (_, family_pairs, _) in families.items():
             for source, target in tqdm(family_pairs, desc="distortion"):
                 (mesh_s, points_s, _), (mesh_t, points_t, _) = shapes[source], shapes[target]
-                distortion = map_distortion(mesh_s, mesh_t, points_s, points_t)
+                distortion = ground_truth_distortion(mesh_s, mesh_t, points_s, points_t)
                 writer.writerow([source, target, family, notes[target], f"{distortion:.4f}"])
     print(f"wrote {len(shapes)} shapes and {len(pairs)} pairs to {root}")
     print((root / "degrees.csv").read_text())

@@ -7,7 +7,7 @@ import pytest
 
 from unispec_torch.data import ShapeCollection
 from unispec_torch.data.nonisometric import (
-    map_distortion,
+    ground_truth_distortion,
     remesh_with_points,
     stretch_below,
     stretch_outward,
@@ -77,14 +77,15 @@ def test_map_distortion_is_zero_for_a_rigid_copy_and_grows_with_the_stretch(anim
     rotation = np.linalg.qr(np.random.default_rng(0).normal(size=(3, 3)))[0]
     rigid = TriMesh(2.0 * animal.vertices @ rotation.T, animal.faces)
     points = np.arange(0, animal.num_vertices, 3)
-    assert map_distortion(animal, rigid, points, points) < 1e-6  # scale and motion removed
+    assert ground_truth_distortion(animal, rigid, points, points) < 1e-6  # scale and motion removed
     distortions = []
     for factor in (1.3, 1.8):
         moved = stretch_below(animal.vertices, axis=(0, 0, 1), level=0.0, factor=factor, width=0.02)
-        distortions.append(map_distortion(animal, TriMesh(moved, animal.faces), points, points))
+        stretched = TriMesh(moved, animal.faces)
+        distortions.append(ground_truth_distortion(animal, stretched, points, points))
     assert 0.02 < distortions[0] < distortions[1]
     with pytest.raises(ConfigError, match="one length"):
-        map_distortion(animal, rigid, points, points[:-1])
+        ground_truth_distortion(animal, rigid, points, points[:-1])
 
 
 def test_written_collection_reads_back_with_the_remeshed_ground_truth(animal, tmp_path):

@@ -12,7 +12,7 @@ away):
   :func:`thicken` (a heavier body between two levels).
 
 Each shape is then remeshed on its own (:func:`unispec_torch.pairs.remesh`), so no pair shares
-a connectivity, and the ground truth follows the remesh's cells. :func:`map_distortion`
+a connectivity, and the ground truth follows the remesh's cells. :func:`ground_truth_distortion`
 measures how far a ground-truth map is from an isometry (the table's "degree of
 non-isometry"), and :func:`write_template_collection` writes the FAUST_r layout
 (``NAME.off``, ``corres/NAME.vts``, ``corres/NAME.sym.vts``, ``pairs.txt``) that
@@ -47,7 +47,7 @@ __all__ = [
     "stretch_outward",
     "thicken",
     "remesh_with_points",
-    "map_distortion",
+    "ground_truth_distortion",
     "write_template_collection",
 ]
 
@@ -168,7 +168,7 @@ def remesh_with_points(mesh, points, num_vertices: int, *, seed: int = 0, mirror
     return coarse, carried(points), None if mirror is None else carried(mirror)
 
 
-def map_distortion(
+def ground_truth_distortion(
     mesh_a, mesh_b, points_a, points_b, *, sources: int = 24, seed: int = 0
 ) -> float:
     """How far a ground-truth map is from an isometry, scale removed: a number in ``[0, inf)``.
