@@ -34,9 +34,9 @@ def dense_from_match(
     so): when the two-way map strays from the sample-level map (:func:`coarse_from_match`) by
     more than ``dense_auto_above`` sample spacings (:func:`coarse_disagreement`), the one-way
     map is computed too and kept when the two-way map strays more than ``dense_auto_ratio``
-    times as far. A two-way map must
-    cover the target evenly: when a part is twice as long on the target (a neck), it pulls
-    the source's neighbourhood into it (docs/results.md, "Non-isometric pairs").
+    times as far. A two-way map must cover the target evenly: when a part is twice as long on
+    the target (a neck), it pulls the source's neighbourhood into it (docs/results.md,
+    "Non-isometric pairs").
 
     Example:
         >>> from unispec_torch.matching import ShapeMatcher
@@ -77,7 +77,7 @@ def dense_from_match(
             )
         ops.append(op)
     if eigenpairs is None:
-        eigenpairs = getattr(getattr(result, "config", None), "dense_eigenpairs", None)
+        eigenpairs = getattr(config, "dense_eigenpairs", None)
     if eigenpairs is not None:
         eigenpairs = _check_size(eigenpairs, "eigenpairs")
         ops = [
@@ -88,7 +88,7 @@ def dense_from_match(
         ]
         options.setdefault("final_size", eigenpairs)
     if device is None:
-        device = getattr(getattr(result, "config", None), "device", None) or "cpu"
+        device = getattr(config, "device", None) or "cpu"
     samples = torch.as_tensor(np.asarray(result.source_samples, dtype=np.int64), device=device)
     matches = torch.as_tensor(np.asarray(result.matches, dtype=np.int64), device=device)
     dense = dense_correspondence(

@@ -218,12 +218,10 @@ class MatcherConfig:
             "relaxed_max_triples",
         ):
             check_positive_int(getattr(self, name), name)
-        if isinstance(self.pre_refine_passes, bool) or not (
-            isinstance(self.pre_refine_passes, (int, np.integer)) and self.pre_refine_passes >= 0
-        ):
-            raise ConfigError(
-                f"pre_refine_passes must be an integer >= 0, got {self.pre_refine_passes!r}"
-            )
+        for name in ("pre_refine_passes", "relaxed_extremity_candidates"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not (isinstance(value, (int, np.integer)) and value >= 0):
+                raise ConfigError(f"{name} must be an integer >= 0, got {value!r}")
         tol = self.consensus_tolerance
         if tol is not None and not (np.isfinite(tol) and tol > 0):
             raise ConfigError(f"consensus_tolerance must be None or > 0, got {tol!r}")
@@ -237,20 +235,17 @@ class MatcherConfig:
             "doubt_orientation",
             "second_opinion_margin",
             "second_opinion_orientation",
+            "relaxed_anchors_below",
         ):
             value = getattr(self, name)
+            optional = name == "relaxed_anchors_below"  # None: never retry
+            if value is None and optional:
+                continue
             if isinstance(value, bool) or not (
                 isinstance(value, (int, float)) and np.isfinite(value) and 0 <= value <= 1
             ):
-                raise ConfigError(f"{name} must be a number in [0, 1], got {value!r}")
-        ends = self.relaxed_extremity_candidates
-        if isinstance(ends, bool) or not (isinstance(ends, (int, np.integer)) and ends >= 0):
-            raise ConfigError(f"relaxed_extremity_candidates must be an int >= 0, got {ends!r}")
-        below = self.relaxed_anchors_below
-        if below is not None and not (
-            not isinstance(below, bool) and np.isfinite(below) and 0 <= below <= 1
-        ):
-            raise ConfigError(f"relaxed_anchors_below must be None or in [0, 1], got {below!r}")
+                what = "None or a number" if optional else "a number"
+                raise ConfigError(f"{name} must be {what} in [0, 1], got {value!r}")
         if self.dense_eigenpairs is not None:
             check_positive_int(self.dense_eigenpairs, "dense_eigenpairs")
         check_choice(self.dense_bijective, "dense_bijective", (True, False, "auto"))

@@ -159,19 +159,17 @@ class ShapeMatcher:
         timings = dict(result.timings)
         with stopwatch(timings, "relaxed_anchors"), single_blas_thread():
             anchors = pair_anchors(pair.source, pair.target, cfg, pair.descriptor, relaxed=True)
-        head = f"relaxed anchors (orientation {quality.orientation:.3f} < {below})"
+        head = (
+            f"relaxed anchors (orientation {quality.orientation:.3f} < {below}): distortion "
+            f"{anchors.distortion:.4f} against {pair.anchors.distortion:.4f}"
+        )
         if not anchors.distortion < cfg.relaxed_distortion_ratio * pair.anchors.distortion:
             # the same kind of anchor map, no less distorted: stages 3-4 would repeat the first
-            for key in ("relaxed_anchors", "relaxed_anchors_cpu"):
-                result.timings[key] = timings[key]
-                total = "total" if key == "relaxed_anchors" else "total_cpu"
+            for total, part in (("total", "relaxed_anchors"), ("total_cpu", "relaxed_anchors_cpu")):
+                result.timings[part] = timings[part]
                 if total in result.timings:
-                    result.timings[total] += timings[key]
-            result.anchors.messages = [
-                *result.anchors.messages,
-                f"{head}: distortion {anchors.distortion:.4f} against "
-                f"{pair.anchors.distortion:.4f}; first map kept",
-            ]
+                    result.timings[total] += timings[part]
+            result.anchors.messages = [*result.anchors.messages, f"{head}; first map kept"]
             return result
         with stopwatch(timings, "relaxed_stages"):
             other = dataclasses.replace(pair, anchors=anchors, timings=timings)
@@ -186,9 +184,7 @@ class ShapeMatcher:
         keys = ("relaxed_anchors", "relaxed_anchors_cpu", "relaxed_stages", "relaxed_stages_cpu")
         _carry_totals(winner, rival, keys)
         message = (
-            f"{head}: distortion {anchors.distortion:.4f} against "
-            f"{pair.anchors.distortion:.4f}; orientation "
-            f"{rival.quality.orientation:.3f}, curvature agreement "
+            f"{head}; orientation {rival.quality.orientation:.3f}, curvature agreement "
             f"{rival.quality.descriptor_agreement:.3f} against {quality.orientation:.3f}, "
             f"{quality.descriptor_agreement:.3f}; {'relaxed' if better else 'first'} map kept"
         )
