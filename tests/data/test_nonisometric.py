@@ -110,3 +110,27 @@ def test_written_collection_reads_back_with_the_remeshed_ground_truth(animal, tm
     np.testing.assert_array_equal(pair.sym_target, mirror_b)
     with pytest.raises(ConfigError, match="not given"):
         write_template_collection(tmp_path / "bad", shapes, [("a", "c")])
+
+
+@pytest.mark.slow
+def test_lion_to_cat_written_as_a_collection_and_benchmarked(shared_data, tmp_path):
+    """The real non-isometric pair through the layout writer, the reader and the benchmark:
+    the field's metric on all 5,000 lion vertices (measured 0.020, docs/results.md)."""
+    from unispec_torch.benchmark import run_benchmark
+    from unispec_torch.mesh import load_mesh
+    from unispec_torch.metrics.ground_truth import read_index_file
+
+    folder = shared_data / "shrec_lion_cat"
+    if not folder.is_dir():
+        pytest.skip("../shared/data/shrec_lion_cat is not available")
+    lion, cat = load_mesh(folder / "lion-00.off"), load_mesh(folder / "cat-00.off")
+    cat_points = cat.from_input(read_index_file(folder / "lion2cat", base=0))
+    shapes = {
+        "lion": (lion, lion.from_input(np.arange(lion.num_vertices)), None),
+        "cat": (cat, cat_points, None),
+    }
+    root = write_template_collection(tmp_path / "lion_cat", shapes, [("lion", "cat")])
+    (row,), _ = run_benchmark(ShapeCollection(root), tmp_path / "rows.csv", progress=False)
+    assert row["status"] == "ok"
+    assert row["mean_error"] < 0.03  # the issue's target
+    assert row["mean_error"] < row["coarse_error"]  # the dense map refines the sample map
