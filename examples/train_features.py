@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import gc
 import os
 import socket
 import sys
@@ -296,6 +297,11 @@ def run(rank: int, world: int, args) -> None:
     if rank == 0:
         finish(args, model, records, score, final_pairs, history, elapsed)
     if world > 1:
+        # free DDP's reducer while the process group lives: dropped at interpreter exit, it
+        # makes gloo join its worker thread under the GIL that thread may need (a deadlock
+        # seen in the test suite, tests/test_distributed.py)
+        del net, optimizer
+        gc.collect()
         dist.destroy_process_group()
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import os
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -44,15 +45,24 @@ def test_validate_scores_learned_and_hks(pair_records):
     assert 0 <= rows[0]["mean"] < 1 and 0 <= rows[0]["hks_mean"] < 1
 
 
-def run_script(*args, out):
+def run_script(*args, out, timeout=240):
+    """The script's stdout; its whole process group (the DDP workers too) is killed when it
+    overruns, so that a hang fails this test and leaves no orphans."""
     env = dict(os.environ, OMP_NUM_THREADS="1", MPLBACKEND="Agg",
                PYTHONPATH=str(SCRIPT.parents[1]))
-    return subprocess.run(
-        [sys.executable, str(SCRIPT), "--quick", "--no-progress", "--out", str(out),
-         "--cache", str(out.parent / "cache"), "--epochs", "1", "--steps-per-epoch", "2",
-         *args],
-        capture_output=True, text=True, timeout=240, env=env, check=True,
-    ).stdout
+    command = [sys.executable, str(SCRIPT), "--quick", "--no-progress", "--out", str(out),
+               "--cache", str(out.parent / "cache"), "--epochs", "1", "--steps-per-epoch", "2",
+               *args]
+    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                               text=True, env=env, start_new_session=True)
+    try:
+        stdout, stderr = process.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        os.killpg(process.pid, signal.SIGKILL)
+        stdout, stderr = process.communicate()
+        pytest.fail(f"train_features.py {' '.join(args)} overran {timeout} s:\n{stdout}\n{stderr}")
+    assert process.returncode == 0, f"exit {process.returncode}:\n{stdout}\n{stderr}"
+    return stdout
 
 
 @pytest.mark.slow
