@@ -72,6 +72,42 @@ def test_recovery_with_noisy_and_wrong_matches(synthetic):
     assert weights[wrong].mean() < 0.5 * weights[right].mean()
 
 
+def test_descriptors_join_the_final_search(synthetic):
+    """Few landmarks and a small subset leave the spectral map a ring off on many vertices;
+    descriptors that tell the vertices apart (radial features of the positions) pull the final
+    search onto the right vertex, and bad descriptor inputs are refused by name."""
+    mesh, ops, perm = synthetic
+    evals_t, evecs_t, mass_t, faces_t, inverse = permuted_target(mesh, ops, perm)
+    n = mesh.num_vertices
+    landmarks = torch.randperm(n, generator=torch.Generator().manual_seed(3))[:60]
+    vertices = torch.as_tensor(mesh.vertices)
+    centres = vertices[torch.randperm(n, generator=torch.Generator().manual_seed(4))[:24]]
+    radial = torch.exp(-torch.cdist(vertices, centres) ** 2 / (0.05 * mesh.area))
+    options = dict(final_size=20, num_subset=300, step=5)
+    bases = pair_bases_of(ops, evals_t, evecs_t, mass_t)
+    spectral = dense_correspondence(*bases, landmarks, inverse[landmarks], **options)
+    fused = dense_correspondence(*bases, landmarks, inverse[landmarks],
+                                 descriptors=(radial, radial[perm]), **options)
+    exact = torch.arange(n)
+    hit_spectral = (perm[spectral.point_map] == exact).double().mean()
+    hit_fused = (perm[fused.point_map] == exact).double().mean()
+    assert hit_fused > 0.93 and hit_fused > hit_spectral + 0.05  # 0.85 -> 0.95 here
+    with pytest.raises(TensorError, match=r"descriptors\[1\] must have one row per vertex"):
+        dense_correspondence(*bases, landmarks, inverse[landmarks],
+                             descriptors=(radial, radial[:-1]), **options)
+    with pytest.raises(TensorError, match=r"descriptors\[0\]"):
+        bad = radial.clone()
+        bad[0, 0] = float("nan")
+        dense_correspondence(*bases, landmarks, inverse[landmarks],
+                             descriptors=(bad, radial[perm]), **options)
+    with pytest.raises(ConfigError, match="descriptor_weight"):
+        dense_correspondence(*bases, landmarks, inverse[landmarks],
+                             descriptors=(radial, radial[perm]), descriptor_weight=0, **options)
+    with pytest.raises(ConfigError, match="pair"):
+        dense_correspondence(*bases, landmarks, inverse[landmarks], descriptors=radial,
+                             **options)
+
+
 def test_module_equals_functional_and_scale_invariance(synthetic):
     mesh, ops, perm = synthetic
     evals_t, evecs_t, mass_t, faces_t, inverse = permuted_target(mesh, ops, perm)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from types import SimpleNamespace
 
 import numpy as np
@@ -91,10 +92,38 @@ def test_learned_preset_runs_the_shipped_features():
     matcher = ShapeMatcher("learned", num_samples=40, num_eigenpairs=30)
     prepared = matcher.prepare(synthetic_pair(0, resolution=0)[0])
     assert prepared.hks.shape == (40, 64) and np.isfinite(prepared.hks).all()
+    assert prepared.vertex_features.shape == (prepared.mesh.num_vertices, 64)
+    assert np.array_equal(prepared.hks, prepared.vertex_features[prepared.samples])
     result = matcher.match(prepared, prepared)
     assert (result.matches >= 0).mean() > 0.8
     with pytest.raises(ConfigError, match="features"):
         ShapeMatcher(features="wks")
+    with pytest.raises(ConfigError, match="dense_descriptor_weight"):
+        ShapeMatcher("learned", dense_descriptor_weight=0.0)
+
+
+def test_learned_features_join_the_dense_search():
+    """The dense step of the learned preset searches the spectral coordinates and the learned
+    features together (``dense_descriptor_weight``); None leaves it spectral only, and the HKS
+    preset keeps no per-vertex features."""
+    from unispec_torch.dense import dense_from_match
+    from unispec_torch.matching import ShapeMatcher
+    from unispec_torch.mesh.synthetic import synthetic_pair
+
+    pair = synthetic_pair(1, resolution=1)
+    result = ShapeMatcher("learned", num_samples=60).match(*pair)
+    fused = dense_from_match(result)
+    spectral = dense_from_match(result, descriptors=None)
+    result.config = replace(result.config, dense_descriptor_weight=None)
+    assert np.array_equal(dense_from_match(result), spectral)
+    assert not np.array_equal(fused, spectral)
+    # the synthetic pair shares its vertex order (an animal: far from the features' training
+    # people, so this checks sanity; FAUST_r has the evidence, docs/results.md)
+    target = pair[1]
+    errors = [np.linalg.norm(target.vertices[m] - target.vertices, axis=1).mean()
+              / np.sqrt(target.area) for m in (fused, spectral)]
+    assert errors[0] < 0.02 and errors[0] < 1.5 * errors[1]  # 0.0095 and 0.0081 here
+    assert ShapeMatcher(num_samples=60).prepare(pair[0]).vertex_features is None
 
 
 @pytest.mark.parametrize(

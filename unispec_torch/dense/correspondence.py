@@ -19,6 +19,8 @@ Pipeline of :func:`dense_correspondence`:
    (``search="exact"``), or on large meshes an inverted-file search over cells of the
    target embedding (``search="cells"``, the default above ``exact_limit`` pairs) polished by
    a greedy descent along the target's edges: this keeps michael (53K vertices) in seconds;
+   with ``descriptors`` (learned features) the search runs once more on the spectral
+   coordinates and the descriptors together;
 5. optionally a *precise* map (:func:`~unispec_torch.dense.precise.precise_map`).
 
 Example:
@@ -129,6 +131,8 @@ def dense_correspondence(
     exact_limit: int = 50_000_000,
     precise: bool = False,
     inverse: bool = False,
+    descriptors: tuple[Tensor, Tensor] | None = None,
+    descriptor_weight: float = 1.0,
     seed: int = 0,
     max_block: int = MAX_BLOCK,
 ) -> DenseMap:
@@ -173,6 +177,13 @@ def dense_correspondence(
             ``"auto"`` (exact up to ``exact_limit`` vertex pairs ``N_s N_t``, cells above).
         precise: also compute face + barycentric coordinates (needs ``faces_t``).
         inverse: also the target -> source map (``DenseMap.inverse_map``).
+        descriptors: optional per-vertex descriptors ``(D_s [N_s, C], D_t [N_t, C])`` (e.g.
+            learned features) that join the final search: row-normalised, both terms scaled
+            by their median mismatch on the spectral map (so the weight is unit-free), the
+            search metric is ``||q_i - r_j||^2 / e^2 + w^2 ||d_i - d_j||^2 / f^2``. The
+            spectral basis keeps the map smooth, the descriptors pull it where 100 eigenpairs
+            cannot reach (docs/results.md, "Learned features").
+        descriptor_weight: ``w`` above (> 0).
         seed: seed of the random subsets.
         max_block: largest distance block held at once.
 
@@ -186,6 +197,11 @@ def dense_correspondence(
     timings: dict[str, float] = {}
     clock = time.perf_counter()
     check_choice(search, "search", _SEARCHES)
+    if descriptors is not None:
+        if not isinstance(descriptors, (tuple, list)) or len(descriptors) != 2:
+            raise ConfigError("descriptors must be a pair (source [N_s, C], target [N_t, C])")
+        if not (isinstance(descriptor_weight, (int, float)) and descriptor_weight > 0):
+            raise ConfigError(f"descriptor_weight must be > 0, got {descriptor_weight!r}")
     for name, value in (
         ("landmark_weight", landmark_weight),
         ("final_landmark_weight", final_landmark_weight),
@@ -317,6 +333,11 @@ def dense_correspondence(
         h_s, h_t = final_guide.features(final_size, None, None, reference)
         query, reference = torch.cat([query, h_s], 1), torch.cat([reference, h_t], 1)
     point_map = search(query, reference, cent_t, neighbors)
+    if descriptors is not None:
+        query, reference = _with_descriptors(
+            query, reference, point_map, descriptors, descriptor_weight
+        )
+        point_map = search(query, reference, cent_t, neighbors)
     inverse_map = search(reference, query, cent_s, None) if inverse else None
     timings["point_map"] = time.perf_counter() - clock
     result = DenseMap(point_map, C, C0, landmark_w, inverse_map=inverse_map, timings=timings)
@@ -327,6 +348,35 @@ def dense_correspondence(
         )
         timings["precise"] = time.perf_counter() - clock
     return result
+
+
+def _with_descriptors(query, reference, point_map, descriptors, weight: float):
+    """The final search's coordinates with the descriptors appended: each part divided by its
+    median mismatch along ``point_map``, the descriptors then multiplied by ``weight``."""
+    d_s, d_t = (_check_descriptor(d, name, n, query) for d, name, n in (
+        (descriptors[0], "descriptors[0]", query.shape[0]),
+        (descriptors[1], "descriptors[1]", reference.shape[0]),
+    ))
+    spectral = _typical((query - reference[point_map]).norm(dim=1))
+    described = _typical((d_s - d_t[point_map]).norm(dim=1))
+    scale = weight * spectral / described
+    return (torch.cat([query, scale * d_s], 1), torch.cat([reference, scale * d_t], 1))
+
+
+def _typical(mismatch: Tensor) -> Tensor:
+    """The median mismatch; the mean where more than half are exact; 1 where all are."""
+    value = mismatch.median()
+    if not value > 0:
+        value = mismatch.mean()
+    return value if value > 0 else torch.ones_like(value)
+
+
+def _check_descriptor(d, name: str, rows: int, like: Tensor) -> Tensor:
+    check_float(d, name, ndim=2)
+    if d.shape[0] != rows:
+        raise TensorError(f"{name} must have one row per vertex ({rows}), got {tuple(d.shape)}")
+    d = d.to(device=like.device, dtype=like.dtype)
+    return d / d.norm(dim=1, keepdim=True).clamp_min(torch.finfo(like.dtype).tiny)
 
 
 def soft_to_landmarks(

@@ -36,7 +36,9 @@ def dense_from_match(
     map is computed too and kept when the two-way map strays more than ``dense_auto_ratio``
     times as far. A two-way map must cover the target evenly: when a part is twice as long on
     the target (a neck), it pulls the source's neighbourhood into it (docs/results.md,
-    "Non-isometric pairs").
+    "Non-isometric pairs"). With learned features (``features="learned"``) the prepared
+    shapes keep them per vertex, and they join the final search at the config's
+    ``dense_descriptor_weight`` (``descriptors`` of :func:`dense_correspondence`).
 
     Example:
         >>> from unispec_torch.matching import ShapeMatcher
@@ -89,6 +91,13 @@ def dense_from_match(
         options.setdefault("final_size", eigenpairs)
     if device is None:
         device = getattr(config, "device", None) or "cpu"
+    if "descriptors" not in options:  # learned features join the final search
+        weight = getattr(config, "dense_descriptor_weight", None)
+        kept = [getattr(getattr(result, side, None), "vertex_features", None)
+                for side in ("source", "target")]
+        if weight is not None and all(f is not None for f in kept):
+            options["descriptors"] = tuple(torch.as_tensor(f) for f in kept)
+            options.setdefault("descriptor_weight", weight)
     samples = torch.as_tensor(np.asarray(result.source_samples, dtype=np.int64), device=device)
     matches = torch.as_tensor(np.asarray(result.matches, dtype=np.int64), device=device)
     dense = dense_correspondence(

@@ -102,7 +102,10 @@ class MatcherConfig:
     computed on demand), ``dense_bijective`` (ZoomOut's two-way point maps: True, False or
     ``"auto"``: when the two-way map strays from the sample-level map by more than
     ``dense_auto_above`` target sample spacings, the one-way map too, kept when the two-way
-    map strays ``dense_auto_ratio`` times as far).
+    map strays ``dense_auto_ratio`` times as far), ``dense_descriptor_weight`` (with
+    ``features="learned"``: the weight of the learned per-vertex features in the dense
+    step's final search, :func:`~unispec_torch.dense.dense_correspondence`; None = spectral
+    only).
 
     Execution: ``device``, ``dtype`` (``"float64"`` or ``"float32"``), ``num_threads``
     (torch intra-op threads; None = leave as is), ``prepare_workers`` (2: the two meshes of a
@@ -170,6 +173,7 @@ class MatcherConfig:
     dense_bijective: bool | str = "auto"
     dense_auto_ratio: float = 1.1
     dense_auto_above: float = 0.8
+    dense_descriptor_weight: float | None = 2.0
     device: str = "cpu"
     dtype: str = "float64"
     num_threads: int | None = None
@@ -249,6 +253,13 @@ class MatcherConfig:
         if self.dense_eigenpairs is not None:
             check_positive_int(self.dense_eigenpairs, "dense_eigenpairs")
         check_choice(self.dense_bijective, "dense_bijective", (True, False, "auto"))
+        if self.dense_descriptor_weight is not None and not (
+            np.isfinite(self.dense_descriptor_weight) and self.dense_descriptor_weight > 0
+        ):
+            raise ConfigError(
+                f"dense_descriptor_weight must be > 0 or None, got "
+                f"{self.dense_descriptor_weight!r}"
+            )
         if not (np.isfinite(self.dense_auto_ratio) and self.dense_auto_ratio >= 1):
             raise ConfigError(f"dense_auto_ratio must be >= 1, got {self.dense_auto_ratio!r}")
         scale = self.family_curvature_scale

@@ -104,8 +104,10 @@ def prepare_shape(source, config: MatcherConfig) -> PreparedShape:
         nn = np.where(np.eye(len(samples), dtype=bool), np.inf, pairwise).min(1)
         spacing = float(np.median(nn)) / d_max
     with stopwatch(timings, "signatures"):
+        vertex_features = None
         if cfg.features == "learned":
-            hks = _learned_signatures(mesh, samples, cfg)
+            vertex_features = _learned_features(mesh, cfg)
+            hks = vertex_features[samples].astype(np.float64)
         else:
             # unit-area spectrum so that diffusion times mean the same on every shape
             area = float(mesh.area)
@@ -126,24 +128,24 @@ def prepare_shape(source, config: MatcherConfig) -> PreparedShape:
         hks=hks,
         frames=frames,
         timings=timings,
+        vertex_features=vertex_features,
     )
 
 
 _MODELS: dict = {}
 
 
-def _learned_signatures(mesh, samples: np.ndarray, cfg) -> np.ndarray:
-    """float64 ``[n, C]``: the learned per-vertex features (``cfg.weights``, default the shipped
-    FAUST_r DiffusionNet, :mod:`unispec_torch.learning`) at the samples, in place of the HKS.
-    The network's own eigenbasis (its ``num_eigenpairs``) is computed for it; models are
-    loaded once per process and path."""
+def _learned_features(mesh, cfg) -> np.ndarray:
+    """float32 ``[N, C]``: the learned per-vertex features (``cfg.weights``, default the
+    shipped FAUST_r DiffusionNet, :mod:`unispec_torch.learning`); their rows at the samples
+    replace the HKS. The network's own eigenbasis (its ``num_eigenpairs``) is computed for
+    it; models are loaded once per process and path."""
     from unispec_torch.learning import learned_features, load_model
 
     key = (cfg.weights, str(cfg.device))
     if key not in _MODELS:
         _MODELS[key] = load_model(cfg.weights, device=cfg.device)
-    features = learned_features(_MODELS[key], mesh, device=cfg.device)
-    return features[torch.as_tensor(samples, device=features.device)].double().cpu().numpy()
+    return learned_features(_MODELS[key], mesh, device=cfg.device).float().cpu().numpy()
 
 
 def prepare_shapes(sources, config: MatcherConfig, *, workers: int = 1) -> list[PreparedShape]:

@@ -47,6 +47,8 @@ class PreparedShape:
         timings: seconds per stage.
         dense_operators: a larger eigenbasis for the dense step, computed on demand by
             :func:`~unispec_torch.dense.dense_from_match` (None until then).
+        vertex_features: float32 ``[N, C]`` learned features of every vertex
+            (``features="learned"``; their rows at ``samples`` are ``hks``), or None.
     """
 
     mesh: object
@@ -60,6 +62,7 @@ class PreparedShape:
     frames: OrientationFrames
     timings: dict = field(default_factory=dict)
     dense_operators: object | None = None
+    vertex_features: np.ndarray | None = None
 
     @property
     def normalized_pairwise(self) -> np.ndarray:
