@@ -26,3 +26,24 @@ def test_demo_script_matches_the_synthetic_pair(tmp_path):
     assert d_avg < 0.03 and flips < 0.1, out
     assert (tmp_path / "matches.png").stat().st_size > 10_000
     assert (tmp_path / "matches_curves.png").stat().st_size > 5_000
+
+
+@pytest.mark.slow
+def test_compare_presets_prints_the_quality_signal_and_draws(tmp_path):
+    from unispec_torch.mesh.synthetic import synthetic_pair
+
+    for name, mesh in zip(("a", "b"), synthetic_pair(0, resolution=1)):
+        mesh.to_trimesh().export(tmp_path / f"{name}.off")
+    env = dict(os.environ, OMP_NUM_THREADS="1", MPLBACKEND="Agg")
+    out = subprocess.run(
+        [sys.executable, str(EXAMPLES / "compare_presets.py"), "--folder", str(tmp_path),
+         "--pairs", "a:b", "--presets", "default", "learned", "--plot-dir", str(tmp_path)],
+        capture_output=True, text=True, timeout=300, env=env, check=True,
+    ).stdout
+    rows = [line for line in out.splitlines() if line.startswith("| a -> b |")]
+    assert [row.split("|")[2].strip() for row in rows] == ["default", "learned"], out
+    for row in rows:
+        orientation = float(row.split("|")[3])
+        assert 0.5 < orientation <= 1.0, row
+    for preset in ("default", "learned"):
+        assert (tmp_path / f"{preset}_a_b.png").stat().st_size > 10_000
