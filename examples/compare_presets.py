@@ -4,8 +4,9 @@ For pairs without ground truth (the camel gallop frames of ``../shared/data``, e
 its own) the comparison is what a user sees: the match's own quality signal (orientation
 agreement of the final sample map, curvature rank agreement, the twin margin, doubtful or
 not; :class:`unispec_torch.matching.MatchQuality`) and a picture per preset and pair: every
-source vertex coloured by its position, pulled back through the dense map
-(:func:`unispec_torch.viz.plot_texture_transfer`), judged by eye. Prints a Markdown table.
+source vertex coloured by its position, carried to the target through the dense map (a target
+vertex that no source vertex reaches stays grey; :func:`unispec_torch.viz.plot_texture_transfer`
+with ``direction="source_to_target"``), judged by eye. Prints a Markdown table.
 
 Run::
 
@@ -64,8 +65,9 @@ def main(argv=None) -> None:
             point_map = dense_from_match(result)
             seconds = time.perf_counter() - start
             q = result.quality
+            margin = "single family" if q.twin_margin != q.twin_margin else f"{q.twin_margin:.2f}"
             print(f"| {source_name} -> {target_name} | {preset} | {q.orientation:.3f} | "
-                  f"{q.descriptor_agreement:.3f} | {q.twin_margin:.2f} | {result.doubtful} | "
+                  f"{q.descriptor_agreement:.3f} | {margin} | {result.doubtful} | "
                   f"{seconds:.1f} |", flush=True)
             if args.plot_dir is not None:
                 from unispec_torch.viz import plot_texture_transfer

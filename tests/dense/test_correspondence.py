@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 import torch
 
@@ -106,6 +107,18 @@ def test_descriptors_join_the_final_search(synthetic):
     with pytest.raises(ConfigError, match="pair"):
         dense_correspondence(*bases, landmarks, inverse[landmarks], descriptors=radial,
                              **options)
+    with pytest.raises(TensorError, match="same number of channels"):
+        dense_correspondence(*bases, landmarks, inverse[landmarks],
+                             descriptors=(radial, radial[perm, :5]), **options)
+    for weight in (float("inf"), True, torch.tensor(2.0)):
+        with pytest.raises(ConfigError, match="descriptor_weight"):
+            dense_correspondence(*bases, landmarks, inverse[landmarks], descriptor_weight=weight,
+                                 descriptors=(radial, radial[perm]), **options)
+    # numpy scalars (what a config may hold) are fine; the cell search takes the descriptors too
+    cells = dense_correspondence(*bases, landmarks, inverse[landmarks], search="cells",
+                                 descriptors=(radial, radial[perm]),
+                                 descriptor_weight=np.float32(2.0), **options)
+    assert (perm[cells.point_map] == exact).double().mean() > hit_spectral
 
 
 def test_module_equals_functional_and_scale_invariance(synthetic):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import os
 import signal
@@ -58,7 +59,8 @@ def run_script(*args, out, timeout=240):
     try:
         stdout, stderr = process.communicate(timeout=timeout)
     except subprocess.TimeoutExpired:
-        os.killpg(process.pid, signal.SIGKILL)
+        with contextlib.suppress(ProcessLookupError):  # it may end right at the time-out
+            os.killpg(process.pid, signal.SIGKILL)
         stdout, stderr = process.communicate()
         pytest.fail(f"train_features.py {' '.join(args)} overran {timeout} s:\n{stdout}\n{stderr}")
     assert process.returncode == 0, f"exit {process.returncode}:\n{stdout}\n{stderr}"

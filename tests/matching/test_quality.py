@@ -102,7 +102,7 @@ def test_learned_preset_runs_the_shipped_features():
         ShapeMatcher("learned", dense_descriptor_weight=0.0)
 
 
-def test_learned_features_join_the_dense_search():
+def test_learned_features_join_the_dense_search(monkeypatch):
     """The dense step of the learned preset searches the spectral coordinates and the learned
     features together (``dense_descriptor_weight``); None leaves it spectral only, and the HKS
     preset keeps no per-vertex features."""
@@ -124,6 +124,27 @@ def test_learned_features_join_the_dense_search():
               / np.sqrt(target.area) for m in (fused, spectral)]
     assert errors[0] < 0.02 and errors[0] < 1.5 * errors[1]  # 0.0095 and 0.0081 here
     assert ShapeMatcher(num_samples=60).prepare(pair[0]).vertex_features is None
+    # the config's weight reaches the dense step, a caller's own weight wins
+    import unispec_torch.dense.from_match as from_match
+
+    seen = []
+    real = from_match.dense_correspondence
+
+    def spy(*args, **kwargs):
+        seen.append((kwargs.get("descriptors"), kwargs.get("descriptor_weight")))
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(from_match, "dense_correspondence", spy)
+    result.config = replace(result.config, dense_descriptor_weight=3.0, dense_bijective=True)
+    dense_from_match(result)
+    dense_from_match(result, descriptor_weight=0.5)
+    assert [w for _, w in seen] == [3.0, 0.5]
+    assert seen[0][0][0].shape == (len(fused), 64)
+    # shapes prepared with learned features, matched under an HKS config: spectral only
+    result.config = replace(result.config, features="hks")
+    seen.clear()
+    dense_from_match(result)
+    assert seen == [(None, None)]
 
 
 @pytest.mark.parametrize(

@@ -41,13 +41,14 @@ Example:
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 
 import torch
 from torch import Tensor
 
-from unispec_torch._checks import check_choice
+from unispec_torch._checks import _is_real, check_choice
 from unispec_torch.dense._checks import (
     _check_indices,
     _check_nonnegative,
@@ -177,13 +178,14 @@ def dense_correspondence(
             ``"auto"`` (exact up to ``exact_limit`` vertex pairs ``N_s N_t``, cells above).
         precise: also compute face + barycentric coordinates (needs ``faces_t``).
         inverse: also the target -> source map (``DenseMap.inverse_map``).
-        descriptors: optional per-vertex descriptors ``(D_s [N_s, C], D_t [N_t, C])`` (e.g.
-            learned features) that join the final search: row-normalised, both terms scaled
+        descriptors: optional per-vertex descriptors ``(D_s [N_s, C], D_t [N_t, C])``, float32
+            or float64 (cast to the bases' dtype and device), the same ``C`` on both sides (e.g.
+            learned features), that join the final search: row-normalised, both terms scaled
             by their median mismatch on the spectral map (so the weight is unit-free), the
             search metric is ``||q_i - r_j||^2 / e^2 + w^2 ||d_i - d_j||^2 / f^2``. The
             spectral basis keeps the map smooth, the descriptors pull it where 100 eigenpairs
             cannot reach (docs/results.md, "Learned features").
-        descriptor_weight: ``w`` above (> 0).
+        descriptor_weight: ``w`` above (finite, > 0).
         seed: seed of the random subsets.
         max_block: largest distance block held at once.
 
@@ -200,8 +202,12 @@ def dense_correspondence(
     if descriptors is not None:
         if not isinstance(descriptors, (tuple, list)) or len(descriptors) != 2:
             raise ConfigError("descriptors must be a pair (source [N_s, C], target [N_t, C])")
-        if not (isinstance(descriptor_weight, (int, float)) and descriptor_weight > 0):
-            raise ConfigError(f"descriptor_weight must be > 0, got {descriptor_weight!r}")
+        if not (_is_real(descriptor_weight) and math.isfinite(descriptor_weight)
+                and descriptor_weight > 0):
+            raise ConfigError(
+                f"descriptor_weight must be finite and > 0, got {descriptor_weight!r}"
+            )
+        descriptor_weight = float(descriptor_weight)
     for name, value in (
         ("landmark_weight", landmark_weight),
         ("final_landmark_weight", final_landmark_weight),
@@ -212,6 +218,8 @@ def dense_correspondence(
         evals_s, evecs_s, mass_s, evals_t, evecs_t, mass_t, source_indices, target_indices, weights
     )
     device = phi_s.device
+    if descriptors is not None:  # before the expensive work
+        descriptors = _check_descriptors(descriptors, phi_s, phi_t)
     available = min(phi_s.shape[1], phi_t.shape[1])
     n_t = phi_t.shape[0]
     probes = _check_size(probes, "probes")
@@ -351,12 +359,11 @@ def dense_correspondence(
 
 
 def _with_descriptors(query, reference, point_map, descriptors, weight: float):
-    """The final search's coordinates with the descriptors appended: each part divided by its
-    median mismatch along ``point_map``, the descriptors then multiplied by ``weight``."""
-    d_s, d_t = (_check_descriptor(d, name, n, query) for d, name, n in (
-        (descriptors[0], "descriptors[0]", query.shape[0]),
-        (descriptors[1], "descriptors[1]", reference.shape[0]),
-    ))
+    """The final search's coordinates ``[N_s, K + C]``, ``[N_t, K + C]`` with the (checked,
+    row-normalised) descriptors ``[N_s, C]``, ``[N_t, C]`` appended: each part divided by its
+    median mismatch along ``point_map`` (long ``[N_s]``), the descriptors then times
+    ``weight``."""
+    d_s, d_t = descriptors
     spectral = _typical((query - reference[point_map]).norm(dim=1))
     described = _typical((d_s - d_t[point_map]).norm(dim=1))
     scale = weight * spectral / described
@@ -364,19 +371,32 @@ def _with_descriptors(query, reference, point_map, descriptors, weight: float):
 
 
 def _typical(mismatch: Tensor) -> Tensor:
-    """The median mismatch; the mean where more than half are exact; 1 where all are."""
+    """Scalar: the median of ``mismatch [N]`` (>= 0); the mean where more than half are exact;
+    1 where all are."""
     value = mismatch.median()
     if not value > 0:
         value = mismatch.mean()
     return value if value > 0 else torch.ones_like(value)
 
 
-def _check_descriptor(d, name: str, rows: int, like: Tensor) -> Tensor:
-    check_float(d, name, ndim=2)
-    if d.shape[0] != rows:
-        raise TensorError(f"{name} must have one row per vertex ({rows}), got {tuple(d.shape)}")
-    d = d.to(device=like.device, dtype=like.dtype)
-    return d / d.norm(dim=1, keepdim=True).clamp_min(torch.finfo(like.dtype).tiny)
+def _check_descriptors(descriptors, phi_s: Tensor, phi_t: Tensor) -> tuple[Tensor, Tensor]:
+    """Float ``[N_s, C]`` and ``[N_t, C]`` descriptors checked against the bases' rows, cast to
+    their dtype and device, each row divided by its norm."""
+    checked = []
+    for d, name, basis in zip(descriptors, ("descriptors[0]", "descriptors[1]"), (phi_s, phi_t)):
+        check_float(d, name, ndim=2)
+        if d.shape[0] != basis.shape[0]:
+            raise TensorError(
+                f"{name} must have one row per vertex ({basis.shape[0]}), got {tuple(d.shape)}"
+            )
+        d = d.to(device=basis.device, dtype=basis.dtype)
+        checked.append(d / d.norm(dim=1, keepdim=True).clamp_min(torch.finfo(d.dtype).tiny))
+    if checked[0].shape[1] != checked[1].shape[1]:
+        raise TensorError(
+            f"descriptors[0] {tuple(checked[0].shape)} and descriptors[1] "
+            f"{tuple(checked[1].shape)} must have the same number of channels"
+        )
+    return checked[0], checked[1]
 
 
 def soft_to_landmarks(

@@ -95,7 +95,8 @@ def dense_from_match(
         weight = getattr(config, "dense_descriptor_weight", None)
         kept = [getattr(getattr(result, side, None), "vertex_features", None)
                 for side in ("source", "target")]
-        if weight is not None and all(f is not None for f in kept):
+        learned = getattr(config, "features", None) == "learned"
+        if learned and weight is not None and all(f is not None for f in kept):
             options["descriptors"] = tuple(torch.as_tensor(f) for f in kept)
             options.setdefault("descriptor_weight", weight)
     samples = torch.as_tensor(np.asarray(result.source_samples, dtype=np.int64), device=device)

@@ -31,7 +31,7 @@ class MatcherConfig:
     Signatures: ``features`` (``"hks"``: scaled log-HKS, the paper; ``"learned"``: the
     per-vertex features of a trained :class:`~unispec_torch.learning.LearnedCorrespondence`,
     ``weights`` a checkpoint path, None = the shipped FAUST_r DiffusionNet), used by the
-    anchors and the layers alike.
+    anchors and the layers alike, and (every vertex's) by the dense step's final search.
 
     Sampling / operators: ``num_samples`` (n per shape), ``num_eigenpairs``,
     ``hks_num_times``, ``sampling`` (``"fps"`` or ``"importance"``), ``seed``, ``geodesics``

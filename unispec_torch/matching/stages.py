@@ -41,7 +41,8 @@ class PreparedShape:
         sample_distances: float64 ``[n, N]`` geodesic distances from each sample.
         pairwise: float64 ``[n, n]`` (symmetrised); d_max: its maximum.
         spacing: median nearest-sample distance (units of ``d_max``).
-        hks: float64 ``[n, T]`` scaled log-HKS at the samples.
+        hks: float64 ``[n, T]`` scaled log-HKS at the samples (``features="learned"``: the
+            ``[n, C]`` learned features there).
         frames: :class:`~unispec_torch.matching.orientation.OrientationFrames` (``[n, n, 3]``
             gradients, ``[n, 3]`` normals).
         timings: seconds per stage.
