@@ -226,9 +226,6 @@ class MatcherConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not (isinstance(value, (int, np.integer)) and value >= 0):
                 raise ConfigError(f"{name} must be an integer >= 0, got {value!r}")
-        tol = self.consensus_tolerance
-        if tol is not None and not (np.isfinite(tol) and tol > 0):
-            raise ConfigError(f"consensus_tolerance must be None or > 0, got {tol!r}")
         for name in ("anchor_orientation_weight", "assignment_orientation_weight"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value >= 0):
@@ -253,20 +250,17 @@ class MatcherConfig:
         if self.dense_eigenpairs is not None:
             check_positive_int(self.dense_eigenpairs, "dense_eigenpairs")
         check_choice(self.dense_bijective, "dense_bijective", (True, False, "auto"))
-        if self.dense_descriptor_weight is not None and not (
-            np.isfinite(self.dense_descriptor_weight) and self.dense_descriptor_weight > 0
-        ):
-            raise ConfigError(
-                f"dense_descriptor_weight must be > 0 or None, got "
-                f"{self.dense_descriptor_weight!r}"
-            )
         if not (np.isfinite(self.dense_auto_ratio) and self.dense_auto_ratio >= 1):
             raise ConfigError(f"dense_auto_ratio must be >= 1, got {self.dense_auto_ratio!r}")
-        scale = self.family_curvature_scale
-        if scale is not None and not (np.isfinite(scale) and scale > 0):
-            raise ConfigError(f"family_curvature_scale must be None or > 0, got {scale!r}")
-        if self.sigma is not None and not (np.isfinite(self.sigma) and self.sigma > 0):
-            raise ConfigError(f"sigma must be None or a positive number, got {self.sigma!r}")
+        for name in (
+            "consensus_tolerance",
+            "dense_descriptor_weight",
+            "family_curvature_scale",
+            "sigma",
+        ):
+            value = getattr(self, name)
+            if value is not None and not (np.isfinite(value) and value > 0):
+                raise ConfigError(f"{name} must be None or > 0, got {value!r}")
 
 
 PRESETS: dict[str, dict] = {
