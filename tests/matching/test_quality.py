@@ -164,3 +164,31 @@ def test_runner_up_rule(ours, theirs, expected):
         return MatchQuality(math.nan, 2, agreement, orientation, 1.0)
 
     assert prefer_runner_up(quality(*ours), quality(*theirs), MatcherConfig()) == expected
+
+
+@pytest.mark.slow
+def test_learned_features_sharpen_a_real_faust_r_dense_map(shared_data):
+    """FAUST_r validation pair tr_reg_070 -> 071 (person 7, never trained on): the learned
+    preset's dense map with the features in the final search beats the same match's
+    spectral-only dense map (measured 0.0111 against 0.0126 on every 5th point)."""
+    from unispec_torch.data.collection import ShapeCollection
+    from unispec_torch.dense import dense_from_match
+    from unispec_torch.matching import ShapeMatcher
+    from unispec_torch.mesh import GeodesicSolver
+    from unispec_torch.metrics import template_point_errors
+
+    pair = ShapeCollection(shared_data / "faust_r", pairs=[("tr_reg_070", "tr_reg_071")])[0]
+    matcher = ShapeMatcher("learned")
+    result = matcher.match(matcher.prepare(pair.source_path), matcher.prepare(pair.target_path))
+    points = np.arange(0, pair.num_points, 5)
+    to_s = result.source_mesh.from_input(pair.gt_source[points])
+    to_t = result.target_mesh.from_input(pair.gt_target[points])
+    solver = GeodesicSolver(result.target_mesh)
+
+    def error(point_map):
+        predicted = np.where(to_s >= 0, point_map[np.maximum(to_s, 0)], -1)
+        return template_point_errors(solver, predicted, to_t).mean
+
+    fused = error(dense_from_match(result))
+    spectral = error(dense_from_match(result, descriptors=None))
+    assert fused < 0.016 and fused < spectral, (fused, spectral)
