@@ -52,6 +52,9 @@ def _mesh_path(folder: Path, name: str) -> Path:
 
 def main(argv=None) -> None:
     args = _parse(argv)
+    bad = [spec for spec in args.pairs if spec.count(":") != 1]
+    if bad:
+        raise SystemExit(f"--pairs takes SOURCE:TARGET, got {bad}")
     torch.set_num_threads(1)
     print("| pair | preset | orientation | curvature agreement | twin margin | doubtful | s |")
     print("|---|---|---|---|---|---|---|")
