@@ -17,12 +17,15 @@ stage                           function                         result
 The algorithms the stages call: :mod:`~unispec_torch.matching.orientation` (triple
 orientation, frames), :mod:`~unispec_torch.matching.anchors` (the anchor search),
 :mod:`~unispec_torch.matching.families` (twin families of anchor maps),
+:mod:`~unispec_torch.matching.anchor_polish` (:func:`polish_anchors`: anchors on the wrong
+side of the body moved back),
 :mod:`~unispec_torch.matching.vertex_refinement` (:func:`refine_matches`),
 :mod:`~unispec_torch.matching.outliers` (:func:`reject_outliers`,
 :func:`drop_disagreements`); the constants: :mod:`~unispec_torch.matching.config`
 (:class:`MatcherConfig`, :data:`PRESETS`; the defaults' evidence is in ``docs/results.md``).
 """
 
+from unispec_torch.matching.anchor_polish import polish_anchors
 from unispec_torch.matching.anchoring import anchor_pair
 from unispec_torch.matching.anchors import (
     AnchorResult,
@@ -81,4 +84,5 @@ __all__ = [
     "geodesic_field_assignment",
     "map_distortion",
     "find_anchors",
+    "polish_anchors",
 ]

@@ -5,7 +5,9 @@ orientation-consistent heat-kernel anchor search
 (:func:`~unispec_torch.matching.anchors.find_anchors`) on the samples' normalised geodesic
 distances and orientation frames; when the grown anchor sets form several families of maps,
 the diffused mean curvature decides between twins
-(:func:`~unispec_torch.matching.families.curvature_disagreement`).
+(:func:`~unispec_torch.matching.families.curvature_disagreement`); then the chosen anchors'
+targets are polished by a local search on their induced map's orientation and distortion
+(:func:`~unispec_torch.matching.anchor_polish.polish_anchors`, ``anchor_polish_*``).
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ import numpy as np
 
 from unispec_torch._threads import single_blas_thread
 from unispec_torch.matching._timing import start_clock, stopwatch
+from unispec_torch.matching.anchor_polish import polish_anchors
 from unispec_torch.matching.anchors import AnchorResult, find_anchors
 from unispec_torch.matching.config import MatcherConfig
 from unispec_torch.matching.families import curvature_disagreement
@@ -45,7 +48,7 @@ def pair_anchors(
     both = np.concatenate([ps.hks, pt.hks])
     mean, std = both.mean(0), both.std(0)
     std = np.where(std > 0, std, 1.0)
-    return find_anchors(
+    anchors = find_anchors(
         ps.normalized_pairwise,
         pt.normalized_pairwise,
         (ps.hks - mean) / std,
@@ -60,6 +63,27 @@ def pair_anchors(
         family_disagreement=descriptor,
         **search,
     )
+    if not cfg.use_orientation or cfg.anchor_polish_rounds == 0:
+        return anchors
+
+    def polish(result):
+        return polish_anchors(
+            ps.normalized_pairwise,
+            pt.normalized_pairwise,
+            ps.frames,
+            pt.frames,
+            result,
+            orientation_weight=cfg.anchor_orientation_weight,
+            distortion_weight=cfg.anchor_polish_distortion,
+            max_rounds=cfg.anchor_polish_rounds,
+            one_to_one=not relaxed,
+        )
+
+    polished = polish(anchors)
+    if anchors.alternative is not None and anchors.twin_margin < cfg.second_opinion_margin:
+        # only a second opinion uses the runner-up twin
+        polished.alternative = polish(anchors.alternative)
+    return polished
 
 
 def relaxed_search(config: MatcherConfig) -> dict:

@@ -59,7 +59,10 @@ class MatcherConfig:
     :func:`~unispec_torch.dense.descriptor_disagreement`; None = lowest distortion wins),
     ``assignment_orientation_weight``
     (orientation disagreement with the anchors added to the final assignment cost, which is
-    divided by its mean first; 0 = off).
+    divided by its mean first; 0 = off), ``anchor_polish_rounds`` (after the family choice,
+    at most this many moves of single anchor targets or exchanges of two that raise the
+    induced map's orientation agreement minus ``anchor_polish_distortion`` times its
+    distortion, :func:`~unispec_torch.matching.anchor_polish.polish_anchors`; 0 = off).
 
     Refinement / outliers: ``refine`` (vertex-level), ``refine_passes``, ``refine_radius`` (in
     sample spacings), ``refine_follow`` (windows centred on the previous pass's vertices
@@ -142,6 +145,8 @@ class MatcherConfig:
     use_orientation: bool = True
     anchor_orientation_weight: float = 0.15
     assignment_orientation_weight: float = 0.75
+    anchor_polish_rounds: int = 8
+    anchor_polish_distortion: float = 5.0
     family_curvature_scale: float | None = 0.015
     family_queries: int = 2000
     refine: bool = True
@@ -222,11 +227,15 @@ class MatcherConfig:
             "relaxed_max_triples",
         ):
             check_positive_int(getattr(self, name), name)
-        for name in ("pre_refine_passes", "relaxed_extremity_candidates"):
+        for name in ("pre_refine_passes", "relaxed_extremity_candidates", "anchor_polish_rounds"):
             value = getattr(self, name)
             if isinstance(value, bool) or not (isinstance(value, (int, np.integer)) and value >= 0):
                 raise ConfigError(f"{name} must be an integer >= 0, got {value!r}")
-        for name in ("anchor_orientation_weight", "assignment_orientation_weight"):
+        for name in (
+            "anchor_orientation_weight",
+            "assignment_orientation_weight",
+            "anchor_polish_distortion",
+        ):
             value = getattr(self, name)
             if not (np.isfinite(value) and value >= 0):
                 raise ConfigError(f"{name} must be a number >= 0, got {value!r}")
@@ -273,6 +282,7 @@ PRESETS: dict[str, dict] = {
         refine=False,
         outliers=False,
         assignment_orientation_weight=0.0,
+        anchor_polish_rounds=0,
         relaxed_anchors_below=None,
         dense_bijective=True,
     ),

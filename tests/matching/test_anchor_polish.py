@@ -1,0 +1,169 @@
+"""Tests of :mod:`unispec_torch.matching.anchor_polish`: the local search over anchor targets."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from unispec_torch.errors import ConfigError
+from unispec_torch.matching import (
+    MatcherConfig,
+    find_anchors,
+    orientation_agreement,
+    polish_anchors,
+)
+from unispec_torch.matching.anchors import geodesic_field_assignment, map_distortion
+
+
+@pytest.fixture(scope="module")
+def self_anchors(synthetic_frames):
+    """A mirror-symmetric shape matched to itself: correct (identity) anchors and the
+    samples' mirror twins."""
+    source, samples, dist, frames, pairwise, sym = synthetic_frames
+    hks = np.sort(pairwise, 1)[:, 1:9]
+    res = find_anchors(pairwise, pairwise, hks, hks, frames, frames, max_anchors=10)
+    assert np.all(res.source == res.target)  # the test's premise: the identity anchors
+    mirror = np.argmin(dist[:, sym[samples]], 0)  # mirror twin sample of each sample
+    return res, mirror, pairwise, frames
+
+
+def _with_targets(anchors, target, pairwise, frames):
+    sample_map = geodesic_field_assignment(
+        pairwise, pairwise, anchors.source, target, frames, frames, orientation_weight=0.15
+    )
+    return dataclasses.replace(
+        anchors,
+        target=target,
+        sample_map=sample_map,
+        distortion=map_distortion(pairwise, pairwise, sample_map),
+        orientation=orientation_agreement(frames, frames, sample_map, pairwise),
+    )
+
+
+def _lateral(anchors, mirror, pairwise):
+    """Anchor positions whose sample lies far from its mirror twin (a paw, not the spine)."""
+    gap = pairwise[anchors.source, mirror[anchors.source]]
+    return [int(i) for i in np.argsort(-gap) if gap[i] > 0.1]
+
+
+def test_correct_anchors_stay(self_anchors):
+    res, _, pairwise, frames = self_anchors
+    out = polish_anchors(pairwise, pairwise, frames, frames, res, orientation_weight=0.15)
+    assert out is res
+
+
+def test_an_anchor_on_the_wrong_side_comes_back(self_anchors):
+    """One lateral anchor moved to its mirror twin: the induced map keeps the orientation
+    worse; the polish moves it back."""
+    res, mirror, pairwise, frames = self_anchors
+    lateral = [
+        i for i in _lateral(res, mirror, pairwise) if mirror[res.source[i]] not in res.target
+    ]
+    assert lateral, "the shape needs a lateral anchor whose twin is no anchor"
+    i = lateral[0]
+    target = res.target.copy()
+    target[i] = mirror[res.source[i]]
+    wrong = _with_targets(res, target, pairwise, frames)
+    out = polish_anchors(pairwise, pairwise, frames, frames, wrong, orientation_weight=0.15)
+    assert out is not wrong
+    assert out.target[i] == res.target[i]
+    assert out.orientation > wrong.orientation
+    assert "anchor polish" in out.messages[-1]
+    assert np.all(out.source == wrong.source)  # only targets move
+
+
+def test_two_anchors_swapped_together_are_exchanged_back(self_anchors):
+    """Two lateral anchors exchange targets (a pair of legs swapped): one exchange fixes it."""
+    res, mirror, pairwise, frames = self_anchors
+    i, j = _lateral(res, mirror, pairwise)[:2]
+    target = res.target.copy()
+    target[i], target[j] = res.target[j], res.target[i]
+    wrong = _with_targets(res, target, pairwise, frames)
+    out = polish_anchors(pairwise, pairwise, frames, frames, wrong, orientation_weight=0.15)
+    # each anchor back on its own side (on its sample or a neighbour), the map the identity
+    assert np.all(pairwise[res.target, out.target] < 0.05), pairwise[res.target, out.target]
+    assert np.mean(out.sample_map == np.arange(len(pairwise))) > 0.95
+    assert out.distortion < wrong.distortion
+
+
+def test_no_rounds_no_moves(self_anchors):
+    res, mirror, pairwise, frames = self_anchors
+    i = _lateral(res, mirror, pairwise)[0]
+    target = res.target.copy()
+    target[i] = mirror[res.source[i]]
+    wrong = _with_targets(res, target, pairwise, frames)
+    assert polish_anchors(pairwise, pairwise, frames, frames, wrong, max_rounds=0) is wrong
+
+
+def test_config_validates_the_polish():
+    with pytest.raises(ConfigError, match="anchor_polish_rounds"):
+        MatcherConfig(anchor_polish_rounds=-1)
+    with pytest.raises(ConfigError, match="anchor_polish_distortion"):
+        MatcherConfig(anchor_polish_distortion=float("nan"))
+
+
+@pytest.mark.slow
+def test_polish_puts_the_legs_back_on_a_real_pair(shared_data):
+    """TOSCA_r cat5 -> cat9 (cat9 curled sideways): the grown anchors put about half their
+    targets on the wrong side of the body; the polished anchors' induced map is at least
+    twice as close to the ground truth (docs/results.md, "Anchor polish")."""
+    from scipy.spatial import cKDTree
+
+    from unispec_torch.data import ShapeCollection
+    from unispec_torch.matching import ShapeMatcher
+    from unispec_torch.matching.anchoring import pair_anchors
+    from unispec_torch.mesh import GeodesicSolver
+
+    collection = ShapeCollection(shared_data / "tosca_r", pairs=[("cat5", "cat9")])
+    pair = collection[0]
+    matcher = ShapeMatcher()
+    ps, pt = matcher.prepare(pair.source_path), matcher.prepare(pair.target_path)
+    gt_s = ps.mesh.from_input(pair.gt_source)
+    gt_t = pt.mesh.from_input(pair.gt_target)
+    nearest = cKDTree(ps.mesh.vertices[gt_s]).query(ps.mesh.vertices[ps.samples])[1]
+    solver = GeodesicSolver(pt.mesh)
+    truth = np.stack([np.ravel(solver.distances(int(v))) for v in gt_t[nearest]])
+
+    def error(anchors):  # mean geodesic error of the induced sample map / d_max
+        mapped = pt.samples[anchors.sample_map]
+        return truth[np.arange(len(mapped)), mapped].mean() / pt.d_max
+
+    grown = pair_anchors(ps, pt, dataclasses.replace(matcher.config, anchor_polish_rounds=0))
+    polished = pair_anchors(ps, pt, matcher.config)
+    assert np.all(polished.source == grown.source)
+    assert polished.orientation > grown.orientation + 0.03
+    assert error(polished) < 0.5 * error(grown), (error(polished), error(grown))
+    assert "anchor polish" in polished.messages[-1]
+
+
+def test_pair_anchors_polishes_the_chosen_family(monkeypatch):
+    """Stage 2 hands the chosen anchors to the polish with the configured constants, and the
+    ``paper`` preset (and ``anchor_polish_rounds=0``) leaves them as grown."""
+    from unispec_torch.matching import PRESETS, ShapeMatcher, anchoring
+    from unispec_torch.mesh.synthetic import synthetic_pair
+
+    calls = []
+
+    def recording(dist_s, dist_t, frames_s, frames_t, anchors, **options):
+        calls.append(options)
+        return anchors
+
+    monkeypatch.setattr(anchoring, "polish_anchors", recording)
+    source, target = synthetic_pair(0)
+    matcher = ShapeMatcher(num_samples=60, num_eigenpairs=30)
+    ps, pt = matcher.prepare(source), matcher.prepare(target)
+    anchoring.pair_anchors(ps, pt, matcher.config)
+    assert calls and calls[0]["max_rounds"] == 8 and calls[0]["distortion_weight"] == 5.0
+    assert calls[0]["one_to_one"] is True
+    calls.clear()
+    anchoring.pair_anchors(ps, pt, matcher.config, relaxed=True)
+    assert calls[0]["one_to_one"] is False  # the relaxed search's many-to-one maps
+    calls.clear()
+    for config in (
+        dataclasses.replace(matcher.config, anchor_polish_rounds=0),
+        MatcherConfig(**{**PRESETS["paper"], "num_samples": 60, "num_eigenpairs": 30}),
+    ):
+        anchoring.pair_anchors(ps, pt, config)
+    assert calls == []

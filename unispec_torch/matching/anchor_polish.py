@@ -1,0 +1,226 @@
+"""Anchor polish: a local search over the grown anchors' targets, after the family choice.
+
+The anchor search (:func:`~unispec_torch.matching.anchors.find_anchors`) grows its sets from
+extremities, where the geodesic gradients towards every distant anchor are nearly parallel:
+a paw's side is told only by triples whose corner lies near the leg's root, and anchors are
+rarely there. So a grown set can put one leg (or a pair of legs) on the wrong side at
+little cost in distortion (lateral distances differ by about the body's width), and the
+layers and the refinement keep that map (TOSCA_r cat5 -> cat9: 7 of 12 anchors on the
+wrong side, all four legs swapped in the final map, docs/results.md).
+
+:func:`polish_anchors` scores a set by the map it induces (the geodesic-field assignment of
+every sample, :func:`~unispec_torch.matching.anchors.geodesic_field_assignment`), which has
+samples everywhere, near the leg roots too:
+
+``score = orientation agreement of the induced map - distortion_weight * its distortion``
+
+(:func:`~unispec_torch.matching.orientation.orientation_agreement`,
+:func:`~unispec_torch.matching.anchors.map_distortion`, units of ``d_max``), and moves, one
+at a time, the target of one anchor to another target sample of nearly the same geodesic
+field to the other anchors (its twin across a symmetry plane is one of them), or exchanges
+the targets of two anchors (a pair of legs swapped together), taking the best move while it
+gains more than ``min_gain``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from unispec_torch.matching.anchors import AnchorResult
+from unispec_torch.matching.orientation import (
+    OrientationFrames,
+    _dot,
+    _pairs,
+    orientation_agreement,
+    triple_orientation,
+)
+
+__all__ = ["polish_anchors"]
+
+
+class _InducedMaps:
+    """The maps a fixed set of source anchors induces for candidate target anchors, and
+    their scores.
+
+    Keeps what does not depend on the targets: the source field, the source side of the
+    orientation term (:func:`~unispec_torch.matching.orientation.orientation_disagreement`)
+    and the source triples of the orientation agreement (drawn and conditioned as
+    :func:`~unispec_torch.matching.orientation.orientation_agreement` draws them).
+    """
+
+    def __init__(
+        self, dist_s, dist_t, frames_s, frames_t, source, orientation_weight, one_to_one,
+        num_triples=3000, min_sine=0.3, min_distance=0.05,
+    ):
+        self.dist_s, self.dist_t = dist_s, dist_t
+        self.flat_t = np.ascontiguousarray(dist_t).reshape(-1)
+        # signed sines of every target triple: [c, a, b] = n_c . (g_a(c) x g_b(c))
+        self.signed_table_t = np.einsum(
+            "cad,cbd->cab", frames_t.turned(), frames_t.gradients, optimize=True
+        )
+        self.weight, self.one_to_one, self.min_sine = orientation_weight, one_to_one, min_sine
+        self.source = source
+        self.field_s = dist_s[:, source]  # [n, k]
+        self.norm_s = (self.field_s**2).sum(1)[:, None]
+        self.pa, self.pb = _pairs(len(source))
+        self.signed_s = _dot(
+            frames_s.turned()[:, source[self.pa]], frames_s.gradients[:, source[self.pb]]
+        )  # [n, P]
+        self.abs_s = np.abs(self.signed_s)
+        n = len(dist_s)
+        a, b, c = np.random.default_rng(0).integers(0, n, size=(3, num_triples))
+        keep = (a != b) & (b != c) & (a != c)
+        keep &= (dist_s[a, c] > min_distance) & (dist_s[b, c] > min_distance)
+        a, b, c = a[keep], b[keep], c[keep]
+        s1 = triple_orientation(frames_s, a, b, c)
+        keep = np.abs(s1) > min_sine
+        self.triples = (a[keep], b[keep], c[keep])
+        self.sign_s = np.sign(s1[keep])
+
+    def induced(self, target: np.ndarray) -> np.ndarray:
+        """int64 ``[n]``: :func:`geodesic_field_assignment` of the anchors ``target``."""
+        ft = self.dist_t[:, target]
+        cost = np.sqrt(
+            np.maximum(self.norm_s + (ft**2).sum(1)[None, :] - 2.0 * self.field_s @ ft.T, 0.0)
+        )
+        if self.weight > 0 and len(target) >= 2:
+            signed_t = self.signed_table_t[:, target[self.pa], target[self.pb]]
+            total = self.abs_s @ np.abs(signed_t).T
+            cost += self.weight * (total - self.signed_s @ signed_t.T) / (
+                2.0 * np.maximum(total, 1e-12)
+            )
+        if self.one_to_one:
+            rows, cols = linear_sum_assignment(cost)
+            out = np.full(len(cost), -1, dtype=np.int64)
+            out[rows] = cols
+        else:
+            out = cost.argmin(1).astype(np.int64)
+        return out
+
+    def score(self, sample_map: np.ndarray, target: np.ndarray, distortion_weight: float):
+        """``(score, distortion, orientation)`` of an induced map with each source anchor
+        sent to its own target: a wrong anchor must show even where the other anchors pin
+        the rest of the map."""
+        sample_map = sample_map.copy()
+        sample_map[self.source] = target
+        ok = np.nonzero(sample_map >= 0)[0]
+        mapped = sample_map[ok]
+        m = len(self.dist_t)
+        diff = self.flat_t[mapped[:, None] * m + mapped[None, :]] - self.dist_s[np.ix_(ok, ok)]
+        distortion = float(np.abs(diff).mean())
+        a, b, c = (sample_map[x] for x in self.triples)
+        valid = (a >= 0) & (b >= 0) & (c >= 0)
+        s2 = self.signed_table_t[c[valid], a[valid], b[valid]]
+        good = np.abs(s2) > self.min_sine
+        orientation = (
+            float(np.mean(np.sign(s2[good]) == self.sign_s[valid][good])) if good.any() else 0.0
+        )
+        return orientation - distortion_weight * distortion, distortion, orientation
+
+
+def _moves(dist_s, dist_t, source, target, candidates):
+    """Candidate target sets: one anchor moved to one of the ``candidates`` free target
+    samples of nearest geodesic field to the other anchors, or two anchors' targets
+    exchanged (a pair of legs swapped together)."""
+    k = len(source)
+    for i in range(k):
+        others = np.delete(np.arange(k), i)
+        field = np.abs(dist_t[:, target[others]] - dist_s[source[i], source[others]][None]).max(1)
+        field[target] = np.inf
+        for j in np.argsort(field)[:candidates]:
+            moved = target.copy()
+            moved[i] = j
+            yield moved
+    for i in range(k):
+        for j in range(i + 1, k):
+            moved = target.copy()
+            moved[i], moved[j] = target[j], target[i]
+            yield moved
+
+
+def polish_anchors(
+    dist_s: np.ndarray,
+    dist_t: np.ndarray,
+    frames_s: OrientationFrames,
+    frames_t: OrientationFrames,
+    anchors: AnchorResult,
+    *,
+    orientation_weight: float = 0.0,
+    distortion_weight: float = 1.0,
+    candidates: int = 6,
+    min_gain: float = 0.01,
+    max_rounds: int = 8,
+    one_to_one: bool = True,
+) -> AnchorResult:
+    """Move anchor targets while the induced map's orientation and distortion improve.
+
+    Args:
+        dist_s: float64 ``[n, n]`` source sample distances / ``d_max``; dist_t: ``[m, m]``.
+        frames_s, frames_t: the samples' :class:`~unispec_torch.matching.orientation.
+            OrientationFrames`.
+        anchors: an :class:`~unispec_torch.matching.anchors.AnchorResult` (sample indices);
+            its source anchors stay, their targets move.
+        orientation_weight: the orientation term of the induced maps (as in
+            :func:`~unispec_torch.matching.anchors.find_anchors`).
+        distortion_weight: price of one ``d_max`` of mean distortion in orientation agreement.
+        candidates: replacement targets tried per anchor; min_gain: smallest score gain
+            that moves an anchor; max_rounds: moves at most.
+        one_to_one: bijective induced maps (a linear assignment) or nearest field.
+
+    Returns:
+        The same ``anchors`` when no move gains, else a copy with the moved targets, their
+        induced ``sample_map``, ``distortion``, ``orientation`` and a message.
+
+    Example:
+        >>> import numpy as np
+        >>> from unispec_torch.matching.anchors import find_anchors
+        >>> rng = np.random.default_rng(0); P = rng.normal(size=(40, 3)) * [3, 2, 1]
+        >>> D = np.linalg.norm(P[:, None] - P[None], axis=-1); D /= D.max()
+        >>> G = np.zeros((40, 40, 3)); G[..., 0] = 1.0
+        >>> fr = OrientationFrames(G, np.tile([0., 0, 1], (40, 1)))
+        >>> h = np.sort(D, 1)[:, 1:6]
+        >>> res = find_anchors(D, D, h, h, fr, fr, use_orientation=False)
+        >>> polish_anchors(D, D, fr, fr, res).num_anchors == res.num_anchors
+        True
+    """
+    if anchors.num_anchors < 3:
+        return anchors
+    source = np.asarray(anchors.source, dtype=np.int64)
+    target = np.asarray(anchors.target, dtype=np.int64).copy()
+    maps = _InducedMaps(
+        dist_s, dist_t, frames_s, frames_t, source, orientation_weight, one_to_one
+    )
+    sample_map = maps.induced(target)
+    best = maps.score(sample_map, target, distortion_weight)
+    first, moved = best, 0
+    for _ in range(max_rounds):
+        found, bar = None, best[0] + min_gain
+        for candidate in _moves(dist_s, dist_t, source, target, candidates):
+            cmap = maps.induced(candidate)
+            scored = maps.score(cmap, candidate, distortion_weight)
+            if scored[0] > bar:
+                found, bar = (scored, candidate, cmap), scored[0]
+        if found is None:
+            break
+        best, target, sample_map = found
+        moved += 1
+    if moved == 0:
+        return anchors
+    changed = int(np.sum(target != anchors.target))
+    orientation = orientation_agreement(frames_s, frames_t, sample_map, dist_s)
+    message = (
+        f"anchor polish: {moved} move(s), {changed} of {len(target)} targets changed, "
+        f"orientation {anchors.orientation:.3f} -> {orientation:.3f}, distortion "
+        f"{first[1]:.4f} -> {best[1]:.4f}"
+    )
+    return dataclasses.replace(
+        anchors,
+        target=target,
+        sample_map=sample_map,
+        distortion=best[1],
+        orientation=orientation,
+        messages=[*anchors.messages, message],
+    )
