@@ -167,3 +167,20 @@ def test_pair_anchors_polishes_the_chosen_family(monkeypatch):
     ):
         anchoring.pair_anchors(ps, pt, config)
     assert calls == []
+
+
+def test_large_sample_sets_gather_instead_of_tabulating(self_anchors, monkeypatch):
+    """Above ``TABLE_ENTRIES`` the target triple table is not built (200 samples: 64 MB; 500
+    would take 1 GB); the gathered orientations give the same polish."""
+    from unispec_torch.matching import anchor_polish
+
+    res, mirror, pairwise, frames = self_anchors
+    i, j = _lateral(res, mirror, pairwise)[:2]
+    target = res.target.copy()
+    target[i], target[j] = res.target[j], res.target[i]
+    wrong = _with_targets(res, target, pairwise, frames)
+    tabulated = polish_anchors(pairwise, pairwise, frames, frames, wrong, orientation_weight=0.15)
+    monkeypatch.setattr(anchor_polish, "TABLE_ENTRIES", 0)
+    gathered = polish_anchors(pairwise, pairwise, frames, frames, wrong, orientation_weight=0.15)
+    assert np.array_equal(gathered.target, tabulated.target)
+    assert gathered.distortion == pytest.approx(tabulated.distortion)

@@ -40,6 +40,9 @@ from unispec_torch.matching.orientation import (
 
 __all__ = ["polish_anchors"]
 
+# largest target triple table kept in memory (entries; float64): 250 samples per shape
+TABLE_ENTRIES = 250**3
+
 
 class _InducedMaps:
     """The maps a fixed set of source anchors induces for candidate target anchors, and
@@ -57,9 +60,14 @@ class _InducedMaps:
     ):
         self.dist_s, self.dist_t = dist_s, dist_t
         self.flat_t = np.ascontiguousarray(dist_t).reshape(-1)
-        # signed sines of every target triple: [c, a, b] = n_c . (g_a(c) x g_b(c))
-        self.signed_table_t = np.einsum(
-            "cad,cbd->cab", frames_t.turned(), frames_t.gradients, optimize=True
+        self.frames_t = frames_t
+        m = len(dist_t)
+        # signed sines of every target triple, [c, a, b] = n_c . (g_a(c) x g_b(c)), while the
+        # table stays small (200 samples: 64 MB); above that, gathered per call
+        self.signed_table_t = (
+            np.einsum("cad,cbd->cab", frames_t.turned(), frames_t.gradients, optimize=True)
+            if m**3 <= TABLE_ENTRIES
+            else None
         )
         self.weight, self.one_to_one, self.min_sine = orientation_weight, one_to_one, min_sine
         self.source = source
@@ -87,7 +95,13 @@ class _InducedMaps:
             np.maximum(self.norm_s + (ft**2).sum(1)[None, :] - 2.0 * self.field_s @ ft.T, 0.0)
         )
         if self.weight > 0 and len(target) >= 2:
-            signed_t = self.signed_table_t[:, target[self.pa], target[self.pb]]
+            if self.signed_table_t is not None:
+                signed_t = self.signed_table_t[:, target[self.pa], target[self.pb]]
+            else:
+                signed_t = _dot(
+                    self.frames_t.turned()[:, target[self.pa]],
+                    self.frames_t.gradients[:, target[self.pb]],
+                )
             total = self.abs_s @ np.abs(signed_t).T
             cost += self.weight * (total - self.signed_s @ signed_t.T) / (
                 2.0 * np.maximum(total, 1e-12)
@@ -113,7 +127,11 @@ class _InducedMaps:
         distortion = float(np.abs(diff).mean())
         a, b, c = (sample_map[x] for x in self.triples)
         valid = (a >= 0) & (b >= 0) & (c >= 0)
-        s2 = self.signed_table_t[c[valid], a[valid], b[valid]]
+        a, b, c = a[valid], b[valid], c[valid]
+        if self.signed_table_t is not None:
+            s2 = self.signed_table_t[c, a, b]
+        else:
+            s2 = triple_orientation(self.frames_t, a, b, c)
         good = np.abs(s2) > self.min_sine
         orientation = (
             float(np.mean(np.sign(s2[good]) == self.sign_s[valid][good])) if good.any() else 0.0
