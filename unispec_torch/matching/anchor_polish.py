@@ -29,7 +29,7 @@ import dataclasses
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from unispec_torch.matching.anchors import AnchorResult
+from unispec_torch.matching.anchors import AnchorResult, map_distortion
 from unispec_torch.matching.orientation import (
     OrientationFrames,
     _dot,
@@ -50,8 +50,9 @@ class _InducedMaps:
 
     Keeps what does not depend on the targets: the source field, the source side of the
     orientation term (:func:`~unispec_torch.matching.orientation.orientation_disagreement`)
-    and the source triples of the orientation agreement (drawn and conditioned as
-    :func:`~unispec_torch.matching.orientation.orientation_agreement` draws them).
+    and the source triples of the orientation agreement (conditioned as
+    :func:`~unispec_torch.matching.orientation.orientation_agreement` conditions them, but
+    drawn once from all samples: the reported agreement is the latter's).
     """
 
     def __init__(
@@ -149,6 +150,8 @@ def _moves(dist_s, dist_t, source, target, candidates):
         field = np.abs(dist_t[:, target[others]] - dist_s[source[i], source[others]][None]).max(1)
         field[target] = np.inf
         for j in np.argsort(field)[:candidates]:
+            if not np.isfinite(field[j]):  # fewer free target samples than candidates
+                break
             moved = target.copy()
             moved[i] = j
             yield moved
@@ -167,7 +170,7 @@ def polish_anchors(
     anchors: AnchorResult,
     *,
     orientation_weight: float = 0.0,
-    distortion_weight: float = 1.0,
+    distortion_weight: float = 5.0,
     candidates: int = 6,
     min_gain: float = 0.01,
     max_rounds: int = 8,
@@ -213,7 +216,7 @@ def polish_anchors(
     )
     sample_map = maps.induced(target)
     best = maps.score(sample_map, target, distortion_weight)
-    first, moved = best, 0
+    moved = 0
     for _ in range(max_rounds):
         found, bar = None, best[0] + min_gain
         for candidate in _moves(dist_s, dist_t, source, target, candidates):
@@ -229,16 +232,19 @@ def polish_anchors(
         return anchors
     changed = int(np.sum(target != anchors.target))
     orientation = orientation_agreement(frames_s, frames_t, sample_map, dist_s)
+    distortion = map_distortion(dist_s, dist_t, sample_map)
     message = (
         f"anchor polish: {moved} move(s), {changed} of {len(target)} targets changed, "
         f"orientation {anchors.orientation:.3f} -> {orientation:.3f}, distortion "
-        f"{first[1]:.4f} -> {best[1]:.4f}"
+        f"{anchors.distortion:.4f} -> {distortion:.4f}"
     )
     return dataclasses.replace(
         anchors,
         target=target,
         sample_map=sample_map,
-        distortion=best[1],
+        # as for every AnchorResult: the distortion of its induced map (the score counted
+        # each anchor at its own target)
+        distortion=distortion,
         orientation=orientation,
         messages=[*anchors.messages, message],
     )

@@ -80,7 +80,11 @@ def pair_anchors(
         )
 
     polished = polish(anchors)
-    if anchors.alternative is not None and anchors.twin_margin < cfg.second_opinion_margin:
+    if (
+        not relaxed  # the relaxed retry runs no second opinion
+        and anchors.alternative is not None
+        and anchors.twin_margin < cfg.second_opinion_margin
+    ):
         # only a second opinion uses the runner-up twin
         polished.alternative = polish(anchors.alternative)
     return polished
