@@ -184,3 +184,39 @@ def test_large_sample_sets_gather_instead_of_tabulating(self_anchors, monkeypatc
     gathered = polish_anchors(pairwise, pairwise, frames, frames, wrong, orientation_weight=0.15)
     assert np.array_equal(gathered.target, tabulated.target)
     assert gathered.distortion == pytest.approx(tabulated.distortion)
+
+
+@pytest.mark.parametrize("one_to_one", [True, False])
+@pytest.mark.parametrize("num_target", [60, 45])  # n = m, and n > m (unmatched samples)
+def test_induced_maps_are_the_anchor_search_maps(
+    self_anchors, one_to_one, num_target, monkeypatch
+):
+    """The polish scores exactly the map :func:`geodesic_field_assignment` induces (its cost
+    kept faster), with wrong targets and fewer target than source samples as well."""
+    from unispec_torch.matching import anchor_polish
+    from unispec_torch.matching.orientation import OrientationFrames
+
+    res, mirror, pairwise, frames = self_anchors
+    keep = np.arange(num_target)  # the first farthest-point samples: a smaller target
+    dist_t = pairwise[np.ix_(keep, keep)]
+    frames_t = OrientationFrames(frames.gradients[np.ix_(keep, keep)], frames.normals[keep])
+    inside = res.target < num_target
+    source, target = res.source[inside], res.target[inside]
+    target = target.copy()
+    target[0], target[1] = target[1], target[0]
+    for table in (True, False):
+        if not table:  # the gathered orientations of large sample sets
+            monkeypatch.setattr(anchor_polish, "TABLE_ENTRIES", 0)
+        maps = anchor_polish._InducedMaps(
+            pairwise, dist_t, frames, frames_t, source, 0.15, one_to_one
+        )
+        assert (maps.signed_table_t is not None) == table
+        got = maps.induced(target)
+        want = geodesic_field_assignment(
+            pairwise, dist_t, source, target, frames, frames_t, 0.15, one_to_one
+        )
+        assert np.array_equal(got, want)
+        if one_to_one and num_target < len(pairwise):
+            assert np.sum(got < 0) == len(pairwise) - num_target
+        score, distortion, orientation = maps.score(got, target, 5.0)
+        assert np.isfinite(score) and 0.0 <= orientation <= 1.0 and distortion >= 0.0
