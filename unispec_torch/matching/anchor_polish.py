@@ -27,13 +27,18 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
-from unispec_torch.matching.anchors import AnchorResult, map_distortion
+from unispec_torch.matching.anchors import (
+    AnchorResult,
+    _assign_rows,
+    _field_cost,
+    map_distortion,
+)
 from unispec_torch.matching.orientation import (
     OrientationFrames,
-    _dot,
+    _pair_signs,
     _pairs,
+    _sign_disagreement,
     orientation_agreement,
     triple_orientation,
 )
@@ -73,12 +78,8 @@ class _InducedMaps:
         self.weight, self.one_to_one, self.min_sine = orientation_weight, one_to_one, min_sine
         self.source = source
         self.field_s = dist_s[:, source]  # [n, k]
-        self.norm_s = (self.field_s**2).sum(1)[:, None]
         self.pa, self.pb = _pairs(len(source))
-        self.signed_s = _dot(
-            frames_s.turned()[:, source[self.pa]], frames_s.gradients[:, source[self.pb]]
-        )  # [n, P]
-        self.abs_s = np.abs(self.signed_s)
+        self.signed_s = _pair_signs(frames_s, source)  # [n, P]
         n = len(dist_s)
         a, b, c = np.random.default_rng(0).integers(0, n, size=(3, num_triples))
         keep = (a != b) & (b != c) & (a != c)
@@ -91,29 +92,14 @@ class _InducedMaps:
 
     def induced(self, target: np.ndarray) -> np.ndarray:
         """int64 ``[n]``: :func:`geodesic_field_assignment` of the anchors ``target``."""
-        ft = self.dist_t[:, target]
-        cost = np.sqrt(
-            np.maximum(self.norm_s + (ft**2).sum(1)[None, :] - 2.0 * self.field_s @ ft.T, 0.0)
-        )
+        cost = _field_cost(self.field_s, self.dist_t[:, target])
         if self.weight > 0 and len(target) >= 2:
             if self.signed_table_t is not None:
                 signed_t = self.signed_table_t[:, target[self.pa], target[self.pb]]
             else:
-                signed_t = _dot(
-                    self.frames_t.turned()[:, target[self.pa]],
-                    self.frames_t.gradients[:, target[self.pb]],
-                )
-            total = self.abs_s @ np.abs(signed_t).T
-            cost += self.weight * (total - self.signed_s @ signed_t.T) / (
-                2.0 * np.maximum(total, 1e-12)
-            )
-        if self.one_to_one:
-            rows, cols = linear_sum_assignment(cost)
-            out = np.full(len(cost), -1, dtype=np.int64)
-            out[rows] = cols
-        else:
-            out = cost.argmin(1).astype(np.int64)
-        return out
+                signed_t = _pair_signs(self.frames_t, target)
+            cost += _sign_disagreement(self.signed_s, signed_t, self.weight)
+        return _assign_rows(cost, self.one_to_one)
 
     def score(self, sample_map: np.ndarray, target: np.ndarray, distortion_weight: float):
         """``(score, distortion, orientation)`` of an induced map with each source anchor

@@ -136,19 +136,32 @@ def geodesic_field_assignment(
     evenly spread samples must send body samples onto the longer legs).
     """
     source, target = np.asarray(source), np.asarray(target)
-    fs = dist_s[:, source]
-    ft = dist_t[:, target]
-    cost = np.sqrt(
-        np.maximum((fs**2).sum(1)[:, None] + (ft**2).sum(1)[None, :] - 2.0 * fs @ ft.T, 0.0)
-    )
+    cost = _field_cost(dist_s[:, source], dist_t[:, target])
     if orientation_weight > 0 and frames_s is not None and len(source) >= 2:
         cost = cost + orientation_weight * orientation_disagreement(
             frames_s, frames_t, source, target
         )
+    return _assign_rows(cost, one_to_one)
+
+
+def _field_cost(field_s: np.ndarray, field_t: np.ndarray) -> np.ndarray:
+    """float64 ``[n, m]``: ``|| f_S(i) - f_T(j) ||_2`` of the geodesic fields ``[n, k]`` and
+    ``[m, k]`` to the anchors."""
+    return np.sqrt(
+        np.maximum(
+            (field_s**2).sum(1)[:, None] + (field_t**2).sum(1)[None, :] - 2.0 * field_s @ field_t.T,
+            0.0,
+        )
+    )
+
+
+def _assign_rows(cost: np.ndarray, one_to_one: bool) -> np.ndarray:
+    """int64 ``[n]`` target per row of ``cost [n, m]``: a linear assignment (-1 for the rows
+    it leaves out when ``n > m``) or, ``one_to_one=False``, each row's cheapest column."""
     if not one_to_one:
         return cost.argmin(1).astype(np.int64)
     rows, cols = linear_sum_assignment(cost)
-    out = np.full(len(dist_s), -1, dtype=np.int64)
+    out = np.full(len(cost), -1, dtype=np.int64)
     out[rows] = cols
     return out
 

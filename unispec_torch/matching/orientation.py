@@ -193,11 +193,20 @@ def orientation_disagreement(frames_s, frames_t, source, target) -> np.ndarray:
     from its mirror twin, which has the same geodesic field to midline anchors.
     """
     source, target = np.asarray(source, dtype=np.int64), np.asarray(target, dtype=np.int64)
-    pa, pb = _pairs(len(source))
+    return _sign_disagreement(_pair_signs(frames_s, source), _pair_signs(frames_t, target))
 
-    def signed(frames, anchors):  # [n, P]
-        return _dot(frames.turned()[:, anchors[pa]], frames.gradients[:, anchors[pb]])
 
-    ss, st = signed(frames_s, source), signed(frames_t, target)
-    total = np.abs(ss) @ np.abs(st).T
-    return (total - ss @ st.T) / (2.0 * np.maximum(total, 1e-12))
+def _pair_signs(frames: OrientationFrames, anchors: np.ndarray) -> np.ndarray:
+    """float64 ``[n, P]``: ``s(a, b, i)`` of every sample ``i`` and anchor pair ``a < b``
+    (:func:`_pairs` order)."""
+    pa, pb = _pairs(len(anchors))
+    return _dot(frames.turned()[:, anchors[pa]], frames.gradients[:, anchors[pb]])
+
+
+def _sign_disagreement(
+    signed_s: np.ndarray, signed_t: np.ndarray, weight: float = 1.0
+) -> np.ndarray:
+    """``[n, m]`` weighted fraction of anchor pairs whose sign differs, times ``weight``, from
+    the :func:`_pair_signs` ``[n, P]`` and ``[m, P]`` of both shapes."""
+    total = np.abs(signed_s) @ np.abs(signed_t).T
+    return weight * (total - signed_s @ signed_t.T) / (2.0 * np.maximum(total, 1e-12))
