@@ -80,14 +80,16 @@ def pair_anchors(
         )
 
     polished = polish(anchors)
-    if (
-        not relaxed  # the relaxed retry runs no second opinion
-        and anchors.alternative is not None
-        and anchors.twin_margin < cfg.second_opinion_margin
-    ):
-        # only a second opinion uses the runner-up twin
+    # only a second opinion uses the runner-up twin; the relaxed retry runs none
+    if not relaxed and second_opinion_due(anchors, cfg):
         polished.alternative = polish(anchors.alternative)
     return polished
+
+
+def second_opinion_due(anchors: AnchorResult, config: MatcherConfig) -> bool:
+    """Does the runner-up twin family get a second opinion: there is one and the twin test
+    was close (margin below ``second_opinion_margin``; a NaN margin, no test, is not)."""
+    return anchors.alternative is not None and anchors.twin_margin < config.second_opinion_margin
 
 
 def relaxed_search(config: MatcherConfig) -> dict:

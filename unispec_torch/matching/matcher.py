@@ -23,7 +23,7 @@ import torch
 from unispec_torch._threads import single_blas_thread, torch_threads
 from unispec_torch.errors import ConfigError, DoubtfulMatchWarning
 from unispec_torch.matching._timing import start_clock, stopwatch
-from unispec_torch.matching.anchoring import anchor_pair, pair_anchors
+from unispec_torch.matching.anchoring import anchor_pair, pair_anchors, second_opinion_due
 from unispec_torch.matching.anchors import AnchorResult
 from unispec_torch.matching.config import PRESETS, MatcherConfig
 from unispec_torch.matching.correspond import correspond, pair_features
@@ -111,10 +111,9 @@ class ShapeMatcher:
         anchors' geodesic-field map (TOSCA_r cat1 -> cat6: margin 0.09, the turned-round
         family won the anchor test; its final map's curvature agreement was 0.54)."""
         cfg, anchors = self.config, pair.anchors
-        alternative = anchors.alternative
-        if alternative is None or not anchors.twin_margin < cfg.second_opinion_margin:
+        if not second_opinion_due(anchors, cfg):
             return result
-        other = dataclasses.replace(pair, anchors=alternative, timings=dict(pair.timings))
+        other = dataclasses.replace(pair, anchors=anchors.alternative, timings=dict(pair.timings))
         with stopwatch(other.timings, "second_opinion"):
             (assignment,) = correspond([other], cfg)
             refined = refine_and_reject(other, assignment, cfg)
