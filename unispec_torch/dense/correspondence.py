@@ -199,15 +199,6 @@ def dense_correspondence(
     timings: dict[str, float] = {}
     clock = time.perf_counter()
     check_choice(search, "search", _SEARCHES)
-    if descriptors is not None:
-        if not isinstance(descriptors, (tuple, list)) or len(descriptors) != 2:
-            raise ConfigError("descriptors must be a pair (source [N_s, C], target [N_t, C])")
-        if not (_is_real(descriptor_weight) and math.isfinite(descriptor_weight)
-                and descriptor_weight > 0):
-            raise ConfigError(
-                f"descriptor_weight must be finite and > 0, got {descriptor_weight!r}"
-            )
-        descriptor_weight = float(descriptor_weight)
     for name, value in (
         ("landmark_weight", landmark_weight),
         ("final_landmark_weight", final_landmark_weight),
@@ -219,7 +210,9 @@ def dense_correspondence(
     )
     device = phi_s.device
     if descriptors is not None:  # before the expensive work
-        descriptors = _check_descriptors(descriptors, phi_s, phi_t)
+        descriptors, descriptor_weight = _check_descriptors(
+            descriptors, descriptor_weight, phi_s, phi_t
+        )
     available = min(phi_s.shape[1], phi_t.shape[1])
     n_t = phi_t.shape[0]
     probes = _check_size(probes, "probes")
@@ -379,9 +372,14 @@ def _typical(mismatch: Tensor) -> Tensor:
     return value if value > 0 else torch.ones_like(value)
 
 
-def _check_descriptors(descriptors, phi_s: Tensor, phi_t: Tensor) -> tuple[Tensor, Tensor]:
-    """Float ``[N_s, C]`` and ``[N_t, C]`` descriptors checked against the bases' rows, cast to
-    their dtype and device, each row divided by its norm."""
+def _check_descriptors(descriptors, weight, phi_s: Tensor, phi_t: Tensor):
+    """``((D_s, D_t), weight)``: a pair of float ``[N_s, C]`` and ``[N_t, C]`` descriptors
+    checked against the bases' rows, cast to their dtype and device, each row divided by its
+    norm, and their weight (finite, > 0) as a float."""
+    if not isinstance(descriptors, (tuple, list)) or len(descriptors) != 2:
+        raise ConfigError("descriptors must be a pair (source [N_s, C], target [N_t, C])")
+    if not (_is_real(weight) and math.isfinite(weight) and weight > 0):
+        raise ConfigError(f"descriptor_weight must be finite and > 0, got {weight!r}")
     checked = []
     for d, name, basis in zip(descriptors, ("descriptors[0]", "descriptors[1]"), (phi_s, phi_t)):
         check_float(d, name, ndim=2)
@@ -396,7 +394,7 @@ def _check_descriptors(descriptors, phi_s: Tensor, phi_t: Tensor) -> tuple[Tenso
             f"descriptors[0] {tuple(checked[0].shape)} and descriptors[1] "
             f"{tuple(checked[1].shape)} must have the same number of channels"
         )
-    return checked[0], checked[1]
+    return (checked[0], checked[1]), float(weight)
 
 
 def soft_to_landmarks(
