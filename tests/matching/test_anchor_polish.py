@@ -48,6 +48,16 @@ def _lateral(anchors, mirror, pairwise):
     return [int(i) for i in np.argsort(-gap) if gap[i] > 0.1]
 
 
+def _swapped_pair(anchors, mirror, pairwise, frames):
+    """The anchors with the targets of two lateral anchors exchanged (a pair of legs)."""
+    lateral = _lateral(anchors, mirror, pairwise)
+    assert len(lateral) >= 2, "the shape needs two lateral anchors"
+    i, j = lateral[:2]
+    target = anchors.target.copy()
+    target[i], target[j] = anchors.target[j], anchors.target[i]
+    return _with_targets(anchors, target, pairwise, frames)
+
+
 def test_correct_anchors_stay(self_anchors):
     res, _, pairwise, frames = self_anchors
     out = polish_anchors(pairwise, pairwise, frames, frames, res, orientation_weight=0.15)
@@ -77,10 +87,7 @@ def test_an_anchor_on_the_wrong_side_comes_back(self_anchors):
 def test_two_anchors_swapped_together_are_exchanged_back(self_anchors):
     """Two lateral anchors exchange targets (a pair of legs swapped): one exchange fixes it."""
     res, mirror, pairwise, frames = self_anchors
-    i, j = _lateral(res, mirror, pairwise)[:2]
-    target = res.target.copy()
-    target[i], target[j] = res.target[j], res.target[i]
-    wrong = _with_targets(res, target, pairwise, frames)
+    wrong = _swapped_pair(res, mirror, pairwise, frames)
     out = polish_anchors(pairwise, pairwise, frames, frames, wrong, orientation_weight=0.15)
     # each anchor back on its own side (on its sample or a neighbour), the map the identity
     assert np.all(pairwise[res.target, out.target] < 0.05), pairwise[res.target, out.target]
@@ -175,10 +182,7 @@ def test_large_sample_sets_gather_instead_of_tabulating(self_anchors, monkeypatc
     from unispec_torch.matching import anchor_polish
 
     res, mirror, pairwise, frames = self_anchors
-    i, j = _lateral(res, mirror, pairwise)[:2]
-    target = res.target.copy()
-    target[i], target[j] = res.target[j], res.target[i]
-    wrong = _with_targets(res, target, pairwise, frames)
+    wrong = _swapped_pair(res, mirror, pairwise, frames)
     tabulated = polish_anchors(pairwise, pairwise, frames, frames, wrong, orientation_weight=0.15)
     monkeypatch.setattr(anchor_polish, "TABLE_ENTRIES", 0)
     gathered = polish_anchors(pairwise, pairwise, frames, frames, wrong, orientation_weight=0.15)
