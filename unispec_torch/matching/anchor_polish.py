@@ -39,6 +39,7 @@ from unispec_torch.matching.orientation import (
     _pair_signs,
     _pairs,
     _sign_disagreement,
+    conditioned_triples,
     orientation_agreement,
     triple_orientation,
 )
@@ -81,14 +82,9 @@ class _InducedMaps:
         self.pa, self.pb = _pairs(len(source))
         self.signed_s = _pair_signs(frames_s, source)  # [n, P]
         n = len(dist_s)
-        a, b, c = np.random.default_rng(0).integers(0, n, size=(3, num_triples))
-        keep = (a != b) & (b != c) & (a != c)
-        keep &= (dist_s[a, c] > min_distance) & (dist_s[b, c] > min_distance)
-        a, b, c = a[keep], b[keep], c[keep]
-        s1 = triple_orientation(frames_s, a, b, c)
-        keep = np.abs(s1) > min_sine
-        self.triples = (a[keep], b[keep], c[keep])
-        self.sign_s = np.sign(s1[keep])
+        drawn = np.random.default_rng(0).integers(0, n, size=(3, num_triples))
+        a, b, c, s1 = conditioned_triples(frames_s, dist_s, *drawn, min_sine, min_distance)
+        self.triples, self.sign_s = (a, b, c), np.sign(s1)
 
     def induced(self, target: np.ndarray) -> np.ndarray:
         """int64 ``[n]``: :func:`geodesic_field_assignment` of the anchors ``target``."""

@@ -172,16 +172,25 @@ def orientation_agreement(
         return float("nan")
     rng = np.random.default_rng(seed)
     tri = valid[rng.integers(0, len(valid), size=(num_triples, 3))]
-    a, b, c = tri.T
-    keep = (a != b) & (b != c) & (a != c)
-    keep &= (dist_s[a, c] > min_distance) & (dist_s[b, c] > min_distance)
-    a, b, c = a[keep], b[keep], c[keep]
-    s1 = triple_orientation(frames_s, a, b, c)
+    a, b, c, s1 = conditioned_triples(frames_s, dist_s, *tri.T, min_sine, min_distance)
     s2 = triple_orientation(frames_t, sample_map[a], sample_map[b], sample_map[c])
-    good = (np.abs(s1) > min_sine) & (np.abs(s2) > min_sine)
+    good = np.abs(s2) > min_sine
     if not good.any():
         return float("nan")
     return float(np.mean(np.sign(s1[good]) == np.sign(s2[good])))
+
+
+def conditioned_triples(frames_s, dist_s, a, b, c, min_sine: float, min_distance: float):
+    """The well-conditioned triples among ``a, b, c`` (int64 ``[T]`` sample indices): three
+    distinct corners, ``c`` at least ``min_distance`` from ``a`` and ``b`` (``dist_s``: ``[n, n]``
+    / ``d_max``; gradients near their source are noise), ``|s(a, b, c)| > min_sine``.
+    Returns ``(a, b, c, s)`` with ``s`` their signed sines on the source."""
+    keep = (a != b) & (b != c) & (a != c)
+    keep &= (dist_s[a, c] > min_distance) & (dist_s[b, c] > min_distance)
+    a, b, c = a[keep], b[keep], c[keep]
+    s = triple_orientation(frames_s, a, b, c)
+    keep = np.abs(s) > min_sine
+    return a[keep], b[keep], c[keep], s[keep]
 
 
 def orientation_disagreement(frames_s, frames_t, source, target) -> np.ndarray:
