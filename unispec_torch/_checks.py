@@ -48,6 +48,18 @@ def check_positive_int(value, name: str) -> int:
     raise ConfigError(f"{name} must be a positive integer, got {value!r}")
 
 
+def check_nonnegative_int(value, name: str) -> int:
+    """``value`` as an ``int`` if it is an integer >= 0 (``bool`` is not); else ConfigError.
+
+    Example:
+        >>> check_nonnegative_int(0, "passes")
+        0
+    """
+    if isinstance(value, (int, np.integer)) and not isinstance(value, bool) and value >= 0:
+        return int(value)
+    raise ConfigError(f"{name} must be an integer >= 0, got {value!r}")
+
+
 def _is_real(value) -> bool:
     return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(
         value, (bool, np.bool_)

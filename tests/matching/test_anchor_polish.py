@@ -7,7 +7,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from unispec_torch.errors import ConfigError
+from unispec_torch.errors import ConfigError, TensorError
 from unispec_torch.matching import (
     MatcherConfig,
     find_anchors,
@@ -224,3 +224,24 @@ def test_induced_maps_are_the_anchor_search_maps(
             assert np.sum(got < 0) == len(pairwise) - num_target
         score, distortion, orientation = maps.score(got, target, 5.0)
         assert np.isfinite(score) and 0.0 <= orientation <= 1.0 and distortion >= 0.0
+
+
+def test_polish_rejects_bad_inputs(self_anchors):
+    res, _, pairwise, frames = self_anchors
+    with pytest.raises(TensorError, match="square"):
+        polish_anchors(pairwise[:, :-1], pairwise, frames, frames, res)
+    with pytest.raises(TensorError, match="frames_t"):
+        polish_anchors(pairwise, pairwise[:-1, :-1], frames, frames, res)
+    bad = dataclasses.replace(res, target=res.target + len(pairwise))
+    with pytest.raises(TensorError, match="anchors"):
+        polish_anchors(pairwise, pairwise, frames, frames, bad)
+    for option in (
+        {"distortion_weight": float("nan")},
+        {"orientation_weight": -0.1},
+        {"min_gain": float("inf")},
+        {"candidates": 0},
+        {"max_rounds": -1},
+        {"max_rounds": True},
+    ):
+        with pytest.raises(ConfigError):
+            polish_anchors(pairwise, pairwise, frames, frames, res, **option)

@@ -28,6 +28,8 @@ import dataclasses
 
 import numpy as np
 
+from unispec_torch._checks import _is_real, check_nonnegative_int, check_positive_int
+from unispec_torch.errors import ConfigError, TensorError
 from unispec_torch.matching.anchors import (
     AnchorResult,
     _assign_rows,
@@ -36,10 +38,10 @@ from unispec_torch.matching.anchors import (
 )
 from unispec_torch.matching.orientation import (
     OrientationFrames,
+    _conditioned_triples,
     _pair_signs,
     _pairs,
     _sign_disagreement,
-    conditioned_triples,
     orientation_agreement,
     triple_orientation,
 )
@@ -83,7 +85,7 @@ class _InducedMaps:
         self.signed_s = _pair_signs(frames_s, source)  # [n, P]
         n = len(dist_s)
         drawn = np.random.default_rng(0).integers(0, n, size=(3, num_triples))
-        a, b, c, s1 = conditioned_triples(frames_s, dist_s, *drawn, min_sine, min_distance)
+        a, b, c, s1 = _conditioned_triples(frames_s, dist_s, *drawn, min_sine, min_distance)
         self.triples, self.sign_s = (a, b, c), np.sign(s1)
 
     def induced(self, target: np.ndarray) -> np.ndarray:
@@ -177,6 +179,10 @@ def polish_anchors(
         The same ``anchors`` when no move gains, else a copy with the moved targets, their
         induced ``sample_map``, ``distortion``, ``orientation`` and a message.
 
+    Raises:
+        TensorError: distances, frames or anchor indices of the wrong shapes or range.
+        ConfigError: a negative or non-finite weight or gain, bad counts.
+
     Example:
         >>> import numpy as np
         >>> from unispec_torch.matching.anchors import find_anchors
@@ -189,10 +195,36 @@ def polish_anchors(
         >>> polish_anchors(D, D, fr, fr, res).num_anchors == res.num_anchors
         True
     """
-    if anchors.num_anchors < 3:
-        return anchors
+    dist_s, dist_t = np.asarray(dist_s, dtype=np.float64), np.asarray(dist_t, dtype=np.float64)
+    n, m = len(dist_s), len(dist_t)
+    if dist_s.shape != (n, n) or dist_t.shape != (m, m):
+        raise TensorError(f"dist_s / dist_t must be square, got {dist_s.shape}, {dist_t.shape}")
+    for name, frames, size in (("frames_s", frames_s, n), ("frames_t", frames_t, m)):
+        if frames.gradients.shape != (size, size, 3) or frames.normals.shape != (size, 3):
+            raise TensorError(
+                f"{name} must hold [{size}, {size}, 3] gradients and [{size}, 3] normals, got "
+                f"{frames.gradients.shape} and {frames.normals.shape}"
+            )
+    for name, value in (
+        ("orientation_weight", orientation_weight),
+        ("distortion_weight", distortion_weight),
+        ("min_gain", min_gain),
+    ):
+        if not (_is_real(value) and np.isfinite(value) and value >= 0):
+            raise ConfigError(f"{name} must be a finite number >= 0, got {value!r}")
+    check_positive_int(candidates, "candidates")
+    check_nonnegative_int(max_rounds, "max_rounds")
     source = np.asarray(anchors.source, dtype=np.int64)
     target = np.asarray(anchors.target, dtype=np.int64).copy()
+    if len(source) != len(target) or np.any((source < 0) | (source >= n)) or np.any(
+        (target < 0) | (target >= m)
+    ):
+        raise TensorError(
+            f"anchors must pair source samples in [0, {n}) with target samples in [0, {m}), "
+            f"got {len(source)} and {len(target)} indices"
+        )
+    if anchors.num_anchors < 3:
+        return anchors
     maps = _InducedMaps(
         dist_s, dist_t, frames_s, frames_t, source, orientation_weight, one_to_one
     )

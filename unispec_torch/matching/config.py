@@ -19,6 +19,7 @@ from unispec_torch._checks import (
     check_choice,
     check_device,
     check_field_types,
+    check_nonnegative_int,
     check_positive_int,
 )
 from unispec_torch.errors import ConfigError
@@ -228,9 +229,7 @@ class MatcherConfig:
         ):
             check_positive_int(getattr(self, name), name)
         for name in ("pre_refine_passes", "relaxed_extremity_candidates", "anchor_polish_rounds"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not (isinstance(value, (int, np.integer)) and value >= 0):
-                raise ConfigError(f"{name} must be an integer >= 0, got {value!r}")
+            check_nonnegative_int(getattr(self, name), name)
         for name in (
             "anchor_orientation_weight",
             "assignment_orientation_weight",

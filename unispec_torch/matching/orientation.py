@@ -172,7 +172,7 @@ def orientation_agreement(
         return float("nan")
     rng = np.random.default_rng(seed)
     tri = valid[rng.integers(0, len(valid), size=(num_triples, 3))]
-    a, b, c, s1 = conditioned_triples(frames_s, dist_s, *tri.T, min_sine, min_distance)
+    a, b, c, s1 = _conditioned_triples(frames_s, dist_s, *tri.T, min_sine, min_distance)
     s2 = triple_orientation(frames_t, sample_map[a], sample_map[b], sample_map[c])
     good = np.abs(s2) > min_sine
     if not good.any():
@@ -180,7 +180,7 @@ def orientation_agreement(
     return float(np.mean(np.sign(s1[good]) == np.sign(s2[good])))
 
 
-def conditioned_triples(frames_s, dist_s, a, b, c, min_sine: float, min_distance: float):
+def _conditioned_triples(frames_s, dist_s, a, b, c, min_sine: float, min_distance: float):
     """The well-conditioned triples among ``a, b, c`` (int64 ``[T]`` sample indices): three
     distinct corners, ``c`` at least ``min_distance`` from ``a`` and ``b`` (``dist_s``: ``[n, n]``
     / ``d_max``; gradients near their source are noise), ``|s(a, b, c)| > min_sine``.
