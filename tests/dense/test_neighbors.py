@@ -90,3 +90,19 @@ def test_cell_search_equals_exact_with_all_cells_and_nearly_with_few(synthetic):
     assert (few == exact).double().mean() > 0.97
     with pytest.raises(ConfigError, match="probes"):
         cell_nearest_neighbor(query, reference, probes=0)
+
+
+@pytest.mark.parametrize("rows", [1, 7, 16, 33, 1048])
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_column_min_equals_torch_with_ties(rows, dtype):
+    from unispec_torch.dense.neighbors import _column_min
+
+    gen = torch.Generator().manual_seed(rows)
+    block = torch.randn(rows, 300, generator=gen, dtype=dtype)
+    at_rows = torch.randint(0, rows, (60,), generator=gen)
+    block[at_rows, torch.randint(0, 300, (60,), generator=gen)] = -9.0  # tied minima
+    block[:, :4] = 1.0  # whole columns tied: the first row wins
+    value, index = _column_min(block)
+    expected_value, expected_index = block.min(dim=0)
+    assert torch.equal(value, expected_value)
+    assert torch.equal(index, expected_index)
