@@ -240,6 +240,7 @@ def _run_match(args) -> int:
         # one pair, nothing else running: the two meshes are prepared on two cores at once
         # (michael1 -> michael2: 36 -> 29 s, docs/results.md, "Speed")
         prepare_workers=2 if (os.cpu_count() or 1) >= 2 else 1,
+        prepare_dense=bool(args.dense),  # the dense basis on those two cores too
         **({"weights": args.weights} if args.weights is not None else {}),
     )
     source = load_mesh(args.source)

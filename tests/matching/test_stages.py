@@ -64,3 +64,22 @@ def test_stages_by_hand_equal_match(by_hand):
     assert direct.orientation == result.orientation
     # stage 5: the dense map takes the assembled result
     np.testing.assert_array_equal(dense_from_match(direct), dense_from_match(result))
+
+
+def test_prepare_dense_computes_the_dense_basis_in_stage_one(by_hand, monkeypatch):
+    import unispec_torch.mesh as mesh_module
+
+    _, (source, target), _ = by_hand
+    options = dict(num_samples=60, num_eigenpairs=30, dense_eigenpairs=40)
+    eager = ShapeMatcher(**options, prepare_dense=True)
+    ps_eager, pt_eager = eager.prepare(source), eager.prepare(target)
+    assert ShapeMatcher(**options).prepare(source).dense_operators is None  # on demand
+    assert len(ps_eager.dense_operators.evals) == 40 and "dense operators" in ps_eager.timings
+    # the dense step takes that basis as it is (no new eigensolve) and gives the on-demand map
+    on_demand = dense_from_match(ShapeMatcher(**options).match(source, target))
+
+    def no_eigensolve(*args, **kwargs):
+        raise AssertionError("the dense step solved for eigenpairs again")
+
+    monkeypatch.setattr(mesh_module, "compute_operators", no_eigensolve)
+    np.testing.assert_array_equal(dense_from_match(eager.match(ps_eager, pt_eager)), on_demand)

@@ -22,7 +22,7 @@ def dense_from_match(
     mesh's faces and the refined sparse matches (``matches``, ``-1`` ignored) as landmarks.
     ``dtype`` / ``device``: where the dense step runs (default float32, the matcher's
     device); ``eigenpairs``: the basis size of the dense step (ZoomOut up to that size unless
-    ``final_size`` is given; default the config's ``dense_eigenpairs``, 100). When the
+    ``final_size`` is given; default the config's ``dense_eigenpairs``, 200). When the
     matcher kept fewer, that many are computed once per shape and kept on its
     :class:`~unispec_torch.matching.stages.PreparedShape` (a benchmark reuses them across
     pairs). More eigenpairs keep more detail: 100 instead of the matcher's 50 took FAUST_r

@@ -109,7 +109,9 @@ class MatcherConfig:
     map strays ``dense_auto_ratio`` times as far), ``dense_descriptor_weight`` (with
     ``features="learned"``: the weight of the learned per-vertex features in the dense
     step's final search, :func:`~unispec_torch.dense.dense_correspondence`; None = spectral
-    only).
+    only), ``prepare_dense`` (compute the ``dense_eigenpairs`` basis in stage 1, inside the
+    ``prepare_workers`` processes, instead of on demand in the dense step: the CLI's
+    ``match --dense``; the same basis either way).
 
     Execution: ``device``, ``dtype`` (``"float64"`` or ``"float32"``), ``num_threads``
     (torch intra-op threads; None = leave as is), ``prepare_workers`` (2: the two meshes of a
@@ -175,11 +177,12 @@ class MatcherConfig:
     relaxed_grow_tolerance: float = 0.15
     relaxed_max_triples: int = 20000
     relaxed_distortion_ratio: float = 0.5
-    dense_eigenpairs: int | None = 100
+    dense_eigenpairs: int | None = 200
     dense_bijective: bool | str = "auto"
     dense_auto_ratio: float = 1.1
     dense_auto_above: float = 0.8
     dense_descriptor_weight: float | None = 2.0
+    prepare_dense: bool = False
     device: str = "cpu"
     dtype: str = "float64"
     num_threads: int | None = None

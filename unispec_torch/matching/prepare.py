@@ -117,6 +117,11 @@ def prepare_shape(source, config: MatcherConfig) -> PreparedShape:
                 evals, evecs, num_times=cfg.hks_num_times, scaled=True, log=True
             )[0].numpy()
         frames = distance_gradients(mesh.vertices, mesh.faces, samples, sample_distances)
+    dense_operators = None
+    dense_k = min(cfg.dense_eigenpairs or 0, mesh.num_vertices - 1)
+    if cfg.prepare_dense and dense_k > len(operators.evals):
+        with stopwatch(timings, "dense operators"):
+            dense_operators = compute_operators(mesh, k=dense_k)
     return PreparedShape(
         mesh=mesh,
         operators=operators,
@@ -128,6 +133,7 @@ def prepare_shape(source, config: MatcherConfig) -> PreparedShape:
         hks=hks,
         frames=frames,
         timings=timings,
+        dense_operators=dense_operators,
         vertex_features=vertex_features,
     )
 

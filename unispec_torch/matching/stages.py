@@ -46,8 +46,9 @@ class PreparedShape:
         frames: :class:`~unispec_torch.matching.orientation.OrientationFrames` (``[n, n, 3]``
             gradients, ``[n, 3]`` normals).
         timings: seconds per stage.
-        dense_operators: a larger eigenbasis for the dense step, computed on demand by
-            :func:`~unispec_torch.dense.dense_from_match` (None until then).
+        dense_operators: a larger eigenbasis for the dense step (``dense_eigenpairs``),
+            computed in stage 1 when the config's ``prepare_dense`` says so, else on demand
+            by :func:`~unispec_torch.dense.dense_from_match` (None until then).
         vertex_features: float32 ``[N, C]`` learned features of every vertex
             (``features="learned"``; their rows at ``samples`` are ``hks``), or None.
     """
