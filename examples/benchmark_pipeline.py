@@ -10,8 +10,11 @@ the dense step when asked, the ratio pipeline / floor and the peak resident memo
 
 Variants: ``now`` (the defaults), ``batched`` (``geodesics="batched"``: graph-picked FPS and
 batched heat fields), ``parallel`` (``prepare_workers=2``: the two meshes prepared in forked
-processes at once; the floor stays serial), ``fast`` (both) and ``before`` (the dense step's
-ZoomOut ``step=2``: the dense path before the speed work of docs/results.md, "Speed").
+processes at once; the floor stays serial), ``fast`` (both), ``before`` (the dense step's
+ZoomOut ``step=2``: the dense path before the speed work of docs/results.md, "Speed"),
+``dense100`` (the dense step on 100 eigenpairs, the default before the tenth session) and
+``cli`` (what ``match --dense`` runs: ``prepare_workers=2`` and ``prepare_dense``, the dense
+basis solved in the two workers).
 
     python examples/benchmark_pipeline.py --repeats 3
     python examples/benchmark_pipeline.py --cases faust --variants now batched before
@@ -35,8 +38,8 @@ CASES = {
     "faust": ("faust_r/tr_reg_000.off", "faust_r/tr_reg_001.off", True),
     "michael": ("tosca/michael1.off", "tosca/michael2.off", False),
 }
-STAGES = ("load", "operators", "sampling", "signatures", "anchors", "correspondence",
-          "refinement", "second_opinion")
+STAGES = ("load", "operators", "sampling", "signatures", "dense operators", "anchors",
+          "correspondence", "refinement", "second_opinion")
 
 
 def _floor(paths) -> float:
@@ -82,6 +85,8 @@ def _run_case(case: str, variant: str) -> dict:
         "parallel": {"prepare_workers": 2},
         "fast": {"geodesics": "batched", "prepare_workers": 2},
         "before": {},
+        "dense100": {"dense_eigenpairs": 100},
+        "cli": {"prepare_workers": 2, "prepare_dense": dense},
     }[variant]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # convergence / doubt warnings are not timed here
@@ -105,7 +110,7 @@ def _parse() -> argparse.Namespace:
         "--variants",
         nargs="+",
         default=["now"],
-        choices=["now", "batched", "parallel", "fast", "before"],
+        choices=["now", "batched", "parallel", "fast", "before", "dense100", "cli"],
     )
     parser.add_argument("--repeats", type=int, default=3, help="runs per case and variant")
     parser.add_argument("--threads", type=int, default=1, help="torch and BLAS threads")
