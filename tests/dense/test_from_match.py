@@ -77,3 +77,31 @@ def test_auto_bijective_takes_the_one_way_map_when_the_two_way_map_strays(monkey
     monkeypatch.setattr(from_match, "coarse_disagreement", strays)
     np.testing.assert_array_equal(from_match.dense_from_match(result, final_size=40), one_way)
     assert len(calls) == 2
+
+
+def test_a_straying_map_on_the_finer_basis_is_chosen_on_the_fallback_basis(monkeypatch):
+    import dataclasses
+
+    import unispec_torch.dense.from_match as from_match
+    from unispec_torch.matching import ShapeMatcher
+
+    source, target = synthetic_pair(0, resolution=1)
+    result = ShapeMatcher(num_samples=60, dense_eigenpairs=60, dense_fallback_eigenpairs=30).match(
+        source, target
+    )
+    coarser = from_match.dense_from_match(result, eigenpairs=30, bijective=True)
+    one_way = from_match.dense_from_match(result, bijective=False)
+    calls = []
+
+    def strays_once(result, point_map):  # the 60-eigenpair two-way map strays, nothing else
+        calls.append(point_map)
+        return 10.0 if len(calls) == 1 else 0.0
+
+    monkeypatch.setattr(from_match, "coarse_disagreement", strays_once)
+    np.testing.assert_array_equal(from_match.dense_from_match(result), coarser)
+    assert len(calls) == 2  # the two-way maps on 60, then on 30 eigenpairs
+    calls.clear()  # without a fallback: the one-way map on the same basis
+    result.config = dataclasses.replace(result.config, dense_fallback_eigenpairs=None)
+    np.testing.assert_array_equal(from_match.dense_from_match(result), one_way)
+    with pytest.raises(ConfigError, match="dense_fallback_eigenpairs"):
+        ShapeMatcher(dense_fallback_eigenpairs=0)

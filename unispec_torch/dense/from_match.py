@@ -34,11 +34,14 @@ def dense_from_match(
     so): when the two-way map strays from the sample-level map (:func:`coarse_from_match`) by
     more than ``dense_auto_above`` sample spacings (:func:`coarse_disagreement`), the one-way
     map is computed too and kept when the two-way map strays more than ``dense_auto_ratio``
-    times as far. A two-way map must cover the target evenly: when a part is twice as long on
-    the target (a neck), it pulls the source's neighbourhood into it (docs/results.md,
-    "Non-isometric pairs"). With learned features (``features="learned"``) the prepared
-    shapes keep them per vertex, and they join the final search at the config's
-    ``dense_descriptor_weight`` (``descriptors`` of :func:`dense_correspondence`).
+    times as far; on a basis larger than the config's ``dense_fallback_eigenpairs`` (100) a
+    straying two-way map sends that whole choice to the smaller basis (a neck twice as long:
+    9.30 on 200 eigenpairs, 4.85 on 100, x100). A two-way map must cover the target evenly:
+    when a part is twice as long on the target (a neck), it pulls the source's neighbourhood
+    into it (docs/results.md, "Non-isometric pairs"). With learned features
+    (``features="learned"``) the prepared shapes keep them per vertex, and they join the
+    final search at the config's ``dense_descriptor_weight`` (``descriptors`` of
+    :func:`dense_correspondence`).
 
     Example:
         >>> from unispec_torch.matching import ShapeMatcher
@@ -56,6 +59,15 @@ def dense_from_match(
         strayed = coarse_disagreement(result, two_way)
         if strayed <= getattr(config, "dense_auto_above", 0.8):
             return two_way  # close to the sample-level map: no second ZoomOut
+        fallback = getattr(config, "dense_fallback_eigenpairs", None)
+        size = options.get("final_size") or eigenpairs or getattr(config, "dense_eigenpairs", None)
+        if fallback is not None and size is not None and size > fallback:
+            # the finer basis does not fit this pair (parts of other proportions): choose on
+            # the basis where the choice was measured (docs/results.md, "Dense step on 200")
+            return dense_from_match(
+                result, dtype=dtype, device=device, eigenpairs=fallback, bijective="auto",
+                **options,
+            )
         one_way = dense_from_match(
             result, dtype=dtype, device=device, eigenpairs=eigenpairs, bijective=False, **options
         )

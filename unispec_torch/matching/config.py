@@ -106,7 +106,10 @@ class MatcherConfig:
     computed on demand), ``dense_bijective`` (ZoomOut's two-way point maps: True, False or
     ``"auto"``: when the two-way map strays from the sample-level map by more than
     ``dense_auto_above`` target sample spacings, the one-way map too, kept when the two-way
-    map strays ``dense_auto_ratio`` times as far), ``dense_descriptor_weight`` (with
+    map strays ``dense_auto_ratio`` times as far; when the two-way map strays and
+    ``dense_eigenpairs`` exceeds ``dense_fallback_eigenpairs``, that choice is made on the
+    smaller basis instead: a map that leaves the sample-level map is one the finer basis
+    does not fit, as on parts of other proportions), ``dense_descriptor_weight`` (with
     ``features="learned"``: the weight of the learned per-vertex features in the dense
     step's final search, :func:`~unispec_torch.dense.dense_correspondence`; None = spectral
     only), ``prepare_dense`` (compute the ``dense_eigenpairs`` basis in stage 1, inside the
@@ -181,6 +184,7 @@ class MatcherConfig:
     dense_bijective: bool | str = "auto"
     dense_auto_ratio: float = 1.1
     dense_auto_above: float = 0.8
+    dense_fallback_eigenpairs: int | None = 100
     dense_descriptor_weight: float | None = 2.0
     prepare_dense: bool = False
     device: str = "cpu"
@@ -258,8 +262,9 @@ class MatcherConfig:
             ):
                 what = "None or a number" if optional else "a number"
                 raise ConfigError(f"{name} must be {what} in [0, 1], got {value!r}")
-        if self.dense_eigenpairs is not None:
-            check_positive_int(self.dense_eigenpairs, "dense_eigenpairs")
+        for name in ("dense_eigenpairs", "dense_fallback_eigenpairs"):
+            if getattr(self, name) is not None:
+                check_positive_int(getattr(self, name), name)
         check_choice(self.dense_bijective, "dense_bijective", (True, False, "auto"))
         if not (np.isfinite(self.dense_auto_ratio) and self.dense_auto_ratio >= 1):
             raise ConfigError(f"dense_auto_ratio must be >= 1, got {self.dense_auto_ratio!r}")
