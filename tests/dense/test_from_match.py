@@ -105,3 +105,24 @@ def test_a_straying_map_on_the_finer_basis_is_chosen_on_the_fallback_basis(monke
     np.testing.assert_array_equal(from_match.dense_from_match(result), one_way)
     with pytest.raises(ConfigError, match="dense_fallback_eigenpairs"):
         ShapeMatcher(dense_fallback_eigenpairs=0)
+
+
+def test_the_fallback_also_lowers_an_explicit_final_size(monkeypatch):
+    import unispec_torch.dense.from_match as from_match
+    from unispec_torch.matching import ShapeMatcher
+
+    source, target = synthetic_pair(0, resolution=1)
+    result = ShapeMatcher(num_samples=60, dense_eigenpairs=60, dense_fallback_eigenpairs=30).match(
+        source, target
+    )
+    coarser = from_match.dense_from_match(result, eigenpairs=30, bijective=True)
+    calls = []
+
+    def strays_once(result, point_map):
+        calls.append(point_map)
+        return 10.0 if len(calls) == 1 else 0.0
+
+    monkeypatch.setattr(from_match, "coarse_disagreement", strays_once)
+    # final_size 50 > the fallback: one step down to 30 eigenpairs, not a recursion on 50
+    np.testing.assert_array_equal(from_match.dense_from_match(result, final_size=50), coarser)
+    assert len(calls) == 2

@@ -110,7 +110,8 @@ def _column_min(block: Tensor) -> tuple[Tensor, Tensor]:
     NumPy passes, about 4.6x faster than torch's column reduction (7 against 34 ms on a
     1048 x 4000 float32 block, one thread): the minimum over groups of contiguous rows (an
     elementwise pass), the first group that holds it, then the first row inside that group.
-    Same values and indices as torch, ties included."""
+    Same values and indices as torch, ties included, for blocks without NaN (the searches'
+    blocks are finite; a NaN in the rows after the last whole group is skipped here)."""
     if block.device.type != "cpu" or block.dtype not in (torch.float32, torch.float64):
         return block.min(dim=0)
     b = block.detach().numpy()

@@ -106,10 +106,11 @@ class MatcherConfig:
     computed on demand), ``dense_bijective`` (ZoomOut's two-way point maps: True, False or
     ``"auto"``: when the two-way map strays from the sample-level map by more than
     ``dense_auto_above`` target sample spacings, the one-way map too, kept when the two-way
-    map strays ``dense_auto_ratio`` times as far; when the two-way map strays and
-    ``dense_eigenpairs`` exceeds ``dense_fallback_eigenpairs``, that choice is made on the
-    smaller basis instead: a map that leaves the sample-level map is one the finer basis
-    does not fit, as on parts of other proportions), ``dense_descriptor_weight`` (with
+    map strays ``dense_auto_ratio`` times as far; when the two-way map strays and the dense
+    step's basis (``dense_eigenpairs`` unless the call gives another) exceeds
+    ``dense_fallback_eigenpairs``, that choice is made on the smaller basis instead: a map
+    that leaves the sample-level map is one the finer basis does not fit, as on parts of
+    other proportions), ``dense_descriptor_weight`` (with
     ``features="learned"``: the weight of the learned per-vertex features in the dense
     step's final search, :func:`~unispec_torch.dense.dense_correspondence`; None = spectral
     only), ``prepare_dense`` (compute the ``dense_eigenpairs`` basis in stage 1, inside the
