@@ -68,7 +68,6 @@ class _InducedMaps:
         num_triples=3000, min_sine=0.3, min_distance=0.05,
     ):
         self.dist_s, self.dist_t = dist_s, dist_t
-        self.flat_t = np.ascontiguousarray(dist_t).reshape(-1)
         self.frames_t = frames_t
         m = len(dist_t)
         # signed sines of every target triple, [c, a, b] = n_c . (g_a(c) x g_b(c)), while the
@@ -105,11 +104,7 @@ class _InducedMaps:
         the rest of the map."""
         sample_map = sample_map.copy()
         sample_map[self.source] = target
-        ok = np.nonzero(sample_map >= 0)[0]
-        mapped = sample_map[ok]
-        m = len(self.dist_t)
-        diff = self.flat_t[mapped[:, None] * m + mapped[None, :]] - self.dist_s[np.ix_(ok, ok)]
-        distortion = float(np.abs(diff).mean())
+        distortion = map_distortion(self.dist_s, self.dist_t, sample_map)
         a, b, c = (sample_map[x] for x in self.triples)
         valid = (a >= 0) & (b >= 0) & (c >= 0)
         a, b, c = a[valid], b[valid], c[valid]
