@@ -62,7 +62,7 @@ def dense_from_match(
         fallback = getattr(config, "dense_fallback_eigenpairs", None)
         size = options.get("final_size") or eigenpairs or getattr(config, "dense_eigenpairs", None)
         if fallback is not None and size is not None:
-            most = min(_vertex_count(result, "source"), _vertex_count(result, "target")) - 1
+            most = min(result.source_mesh.num_vertices, result.target_mesh.num_vertices) - 1
             if min(size, most) > min(fallback, most):
                 # the finer basis does not fit this pair (parts of other proportions): choose
                 # on the basis where the choice was measured (docs/results.md, "Dense step on
@@ -124,12 +124,6 @@ def dense_from_match(
         **options,
     )
     return dense.point_map.cpu().numpy().astype(np.int64)
-
-
-def _vertex_count(result, side: str) -> int:
-    """Vertices of the result's ``side`` mesh (no basis is larger than that minus one)."""
-    mesh = getattr(result, f"{side}_mesh", None)
-    return int(getattr(mesh, "num_vertices", np.iinfo(np.int64).max))
 
 
 def coarse_from_match(result) -> np.ndarray:

@@ -118,10 +118,12 @@ def prepare_shape(source, config: MatcherConfig) -> PreparedShape:
             )[0].numpy()
         frames = distance_gradients(mesh.vertices, mesh.faces, samples, sample_distances)
     dense_operators = None
-    dense_k = min(cfg.dense_eigenpairs or 0, mesh.num_vertices - 1)
-    if cfg.prepare_dense and dense_k > len(operators.evals):
+    if cfg.prepare_dense and cfg.dense_eigenpairs is not None:
+        from unispec_torch.dense.from_match import _operators_of_size  # the dense step's rule
+
         with stopwatch(timings, "dense operators"):
-            dense_operators = compute_operators(mesh, k=dense_k)
+            basis = _operators_of_size(operators, None, mesh, cfg.dense_eigenpairs)
+        dense_operators = None if basis is operators else basis
     return PreparedShape(
         mesh=mesh,
         operators=operators,
