@@ -9,7 +9,7 @@ from scipy.spatial.distance import cdist
 
 from tests.functional.helpers import lengths_mask, pad_stack, random_orthonormal
 from unispec_torch import functional as F
-from unispec_torch.functional.affinity import polar_factor
+from unispec_torch.functional.affinity import default_singular_rtol, polar_factor
 
 
 def _reference_polar(x, rtol=1e-10):
@@ -144,6 +144,21 @@ def test_polar_factor_float32_grads_match_float64_on_repeated_values():
         grads.append(x.grad.double())
     assert torch.isfinite(grads[1]).all()
     assert float((grads[1] - grads[0]).norm() / grads[0].norm()) < 1e-3
+
+
+@pytest.mark.parametrize("shape", [(7, 7), (5, 9), (9, 5)])
+def test_polar_factor_float32_gram_route_matches_float64_svd(shape):
+    # float32 goes through eigh of the float64 Gram matrix; a rank-deficient input must give
+    # the same partial isometry as the float64 SVD (the dropped directions stay out)
+    rng = np.random.default_rng(10)
+    values = [3.0, 2.0, 2.0, 1e-3]  # rank 4 < min(shape)
+    x64 = torch.tensor(_repeated_singular_values(*shape, rng, values))
+    x = x64.float()
+    ours = polar_factor(x[None])[0]
+    assert ours.dtype == torch.float32
+    reference = polar_factor(x.double()[None], rtol=default_singular_rtol(torch.float32))[0]
+    torch.testing.assert_close(ours.double(), reference, atol=1e-6, rtol=0)
+    assert abs(float(torch.linalg.matrix_norm(ours, "fro") ** 2) - len(values)) < 1e-4
 
 
 def test_slh_padding_never_changes_a_result():

@@ -43,6 +43,24 @@ def test_sinkhorn_matches_reference():
     np.testing.assert_allclose(ours[0].numpy(), _reference_sinkhorn(C, 0.2), atol=1e-9)
 
 
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_sinkhorn_numpy_scaling_equals_the_torch_loop(dtype):
+    # the CPU runs the scaling iterations in NumPy, other devices in torch: one result
+    from unispec_torch.functional.assignment import _scaling_block
+
+    rng = np.random.default_rng(3)
+    K = torch.tensor(np.exp(-rng.uniform(0, 8, (3, 6, 5))), dtype=dtype)
+    K[2, 4:] = 0.0  # padded rows
+    a = torch.ones(3, 6, 1, dtype=dtype)
+    b = torch.full((3, 1, 5), 1.2, dtype=dtype)
+    tiny = torch.finfo(dtype).tiny
+    ours = _scaling_block(K, a, b, 7, tiny, numpy=True)
+    loop = _scaling_block(K, a, b, 7, tiny, numpy=False)
+    for x, y in zip(ours, loop):
+        assert x.shape == y.shape and x.dtype == dtype
+        torch.testing.assert_close(x, y, rtol=1e-5 if dtype == torch.float32 else 1e-12, atol=0)
+
+
 @pytest.mark.parametrize("n,m", [(6, 6), (5, 9), (9, 5)])
 def test_sinkhorn_marginals_paper_rule(n, m):
     rng = np.random.default_rng(2)

@@ -248,6 +248,28 @@ def spatial_affinity(
     return flush_tiny(torch.exp(-exponent)).masked_fill(~keep, 0.0)
 
 
+#: float32 polar factors come from a float64 eigensolve of the Gram matrix down to this
+#: ``rtol``: its error in the weakest kept direction, ``eps_64 / rtol^2``, stays below the
+#: float32 SVD's ``eps_32 / rtol`` for any ``rtol > eps_64 / eps_32`` (1.9e-9), and it took
+#: 0.15-0.2 s against 0.4 s for 32 matrices of 200 x 200 (docs/results.md, "Layers").
+GRAM_MIN_RTOL = 2e-9
+
+
+def _singular_triplets_by_gram(x: Tensor, rtol: float):
+    """``(u [B, n, k], s [B, k], v [B, m, k], keep [B, k])``, ``k = min(n, m)``, float64, of
+    ``x [B, n, m]`` from ``eigh`` of the smaller Gram matrix in float64; the other side's
+    singular vectors as ``x v / s`` (or ``x^T u / s``), 0 where ``s <= rtol * s_max``."""
+    x = x.double()
+    wide = x.shape[-2] < x.shape[-1]
+    y = x.mT if wide else x  # [B, rows >= cols]
+    evals, right = torch.linalg.eigh(y.mT @ y)
+    s = evals.clamp_min(0.0).sqrt()
+    keep = s > rtol * s.amax(-1, keepdim=True)
+    inverse = torch.where(keep, 1.0 / torch.where(keep, s, torch.ones_like(s)), 0.0)
+    left = (y @ right) * inverse.unsqueeze(-2)
+    return (right, s, left, keep) if wide else (left, s, right, keep)
+
+
 class _PolarFactor(torch.autograd.Function):
     """``U_r V_r^T`` of ``X = U S V^T`` over the singular values above ``rtol * s_max``.
 
@@ -263,12 +285,18 @@ class _PolarFactor(torch.autograd.Function):
 
     @staticmethod
     def forward(ctx, x: Tensor, rtol: float):
-        u, s, vh = torch.linalg.svd(x, full_matrices=False)
-        keep = s > rtol * s[..., :1]
+        if x.dtype == torch.float32 and rtol >= GRAM_MIN_RTOL:
+            u, s, v, keep = _singular_triplets_by_gram(x, rtol)
+        else:
+            u, s, vh = torch.linalg.svd(x, full_matrices=False)
+            keep = s > rtol * s[..., :1]
+            v = vh.mT
         u = u * keep.unsqueeze(-2)
-        v = vh.mT * keep.unsqueeze(-2)
+        v = v * keep.unsqueeze(-2)
+        factor = (u @ v.mT).to(x.dtype)
+        u, s, v = u.to(x.dtype), s.to(x.dtype), v.to(x.dtype)
         ctx.save_for_backward(u, s, v, keep)
-        return u @ v.mT
+        return factor
 
     @staticmethod
     def backward(ctx, grad: Tensor):
@@ -305,8 +333,17 @@ def polar_factor(x: Tensor, *, rtol: float | None = None) -> Tensor:
 
     Singular values at or below ``rtol * s_max`` are treated as 0 (their directions are left
     out), so a rank-deficient matrix gives a partial isometry; ``rtol=None`` takes
-    :func:`default_singular_rtol` of ``x``'s dtype. Custom backward: exact and finite for
-    repeated singular values (only ``1 / (s_i + s_j)`` appears). No validation.
+    :func:`default_singular_rtol` of ``x``'s dtype. float64 input: an SVD. float32 input:
+    ``eigh`` of the smaller Gram matrix ``X^T X`` (or ``X X^T``) in float64, so ``U V^T = X V
+    S^-1 V^T`` (more accurate than a float32 SVD down to ``rtol`` =
+    :data:`GRAM_MIN_RTOL`, and twice as fast here; smaller ``rtol``: the SVD). Custom
+    backward: exact and finite for repeated singular values (only ``1 / (s_i + s_j)``
+    appears). No validation.
+
+    Example:
+        >>> polar_factor(torch.tensor([[[2.0, 0.0], [0.0, -3.0]]]))
+        tensor([[[ 1.,  0.],
+                 [ 0., -1.]]])
     """
     return _PolarFactor.apply(x, default_singular_rtol(x.dtype) if rtol is None else rtol)
 
