@@ -11,6 +11,7 @@ counts waiting for a core). "forward" includes the exact assignment (scipy, CPU)
 "fwd+bwd" is the soft path (no assignment) with a loss on the true matches.
 
     python examples/benchmark_layers.py --threads 2 --repeats 5
+    python examples/benchmark_layers.py --threads 1 --batches 8 32 --baseline   # A/B ratios
 """
 
 from __future__ import annotations
@@ -29,6 +30,12 @@ def _parse() -> argparse.Namespace:
     parser.add_argument("--batches", type=int, nargs="+", default=[1, 8, 32])
     parser.add_argument("--device", nargs="+", default=None, help="cpu and/or cuda")
     parser.add_argument("--dim", type=int, default=10)
+    parser.add_argument(
+        "--baseline",
+        action="store_true",
+        help="also time the float32 paths of before the eleventh session (SVD polar factor, "
+        "torch scaling loop) in this process, alternating with today's, and print the ratios",
+    )
     return parser.parse_args()
 
 
@@ -97,7 +104,24 @@ def _sync(device: str) -> None:
         torch.cuda.synchronize()
 
 
-def time_setting(B: int, device: str, repeats: int) -> tuple[float, ...]:
+def use_baseline(old: bool) -> None:
+    """Switch the float32 layer internals between today's paths and the earlier ones (a float32
+    SVD for the polar factor, the torch Sinkhorn scaling loop): the same math, for A/B timing."""
+    import functools
+
+    from unispec_torch.functional import affinity, assignment
+
+    if not hasattr(assignment, "_today_scaling_block"):
+        assignment._today_scaling_block = assignment._scaling_block
+        affinity._today_gram_min_rtol = affinity.GRAM_MIN_RTOL
+    today = assignment._today_scaling_block
+    assignment._scaling_block = functools.partial(today, numpy=False) if old else today
+    affinity.GRAM_MIN_RTOL = float("inf") if old else affinity._today_gram_min_rtol
+
+
+def time_setting(B: int, device: str, repeats: int, baseline: bool = False):
+    """Medians (forward wall, forward CPU, fwd+bwd wall, fwd+bwd CPU) and the hard accuracy;
+    with ``baseline`` the same for the earlier paths, run alternately, as a second tuple."""
     (fs, ft, ds, dt), truth = make_batch(B, ARGS.samples, device)
     layer = UnifiedSpectralCorrespondence(dim=ARGS.dim, hard=True)
     soft_layer = UnifiedSpectralCorrespondence(dim=ARGS.dim, hard=False)
@@ -113,25 +137,31 @@ def time_setting(B: int, device: str, repeats: int) -> tuple[float, ...]:
         (-picked.log().mean()).backward()
         return res
 
-    walls, cpus, both_walls, both_cpus = [], [], [], []
-    accuracy = float("nan")
+    modes = (False, True) if baseline else (False,)
+    samples = {old: ([], [], [], []) for old in modes}
+    accuracy = {}
     for run in range(repeats + 1):  # the first run warms up
-        _sync(device)
-        t0, c0 = time.perf_counter(), time.process_time()
-        res = forward()
-        _sync(device)
-        t1, c1 = time.perf_counter(), time.process_time()
-        forward_backward()
-        _sync(device)
-        t2, c2 = time.perf_counter(), time.process_time()
-        if run:
-            walls.append(t1 - t0)
-            cpus.append(c1 - c0)
-            both_walls.append(t2 - t1)
-            both_cpus.append(c2 - c1)
-        accuracy = float((res.index == truth).float().mean())
-    med = statistics.median
-    return med(walls), med(cpus), med(both_walls), med(both_cpus), accuracy
+        for old in modes:
+            if baseline:
+                use_baseline(old)
+            _sync(device)
+            t0, c0 = time.perf_counter(), time.process_time()
+            res = forward()
+            _sync(device)
+            t1, c1 = time.perf_counter(), time.process_time()
+            forward_backward()
+            _sync(device)
+            t2, c2 = time.perf_counter(), time.process_time()
+            if run:
+                for column, value in zip(samples[old], (t1 - t0, c1 - c0, t2 - t1, c2 - c1)):
+                    column.append(value)
+            accuracy[old] = float((res.index == truth).float().mean())
+    if baseline:
+        use_baseline(False)
+    rows = [
+        tuple(statistics.median(c) for c in samples[old]) + (accuracy[old],) for old in modes
+    ]
+    return rows[0], (rows[1] if baseline else None)
 
 
 def main() -> int:
@@ -152,12 +182,22 @@ def main() -> int:
         warnings.simplefilter("ignore", RuntimeWarning)
         for device in devices:
             for B in ARGS.batches:
-                fwd, fwd_cpu, both, both_cpu, acc = time_setting(B, device, ARGS.repeats)
-                print(
-                    f"| {device} | {B} | {fwd:.3f} | {fwd_cpu:.3f} | {both:.3f} | {both_cpu:.3f} "
-                    f"| {both / fwd:.2f} | {acc:.3f} |",
-                    flush=True,
-                )
+                today, before = time_setting(B, device, ARGS.repeats, ARGS.baseline)
+                for label, row in ((device, today), (f"{device}, earlier paths", before)):
+                    if row is None:
+                        continue
+                    fwd, fwd_cpu, both, both_cpu, acc = row
+                    print(
+                        f"| {label} | {B} | {fwd:.3f} | {fwd_cpu:.3f} | {both:.3f} "
+                        f"| {both_cpu:.3f} | {both / fwd:.2f} | {acc:.3f} |",
+                        flush=True,
+                    )
+                if before is not None:
+                    print(
+                        f"today / earlier at B = {B}: forward {today[0] / before[0]:.2f}, "
+                        f"fwd+bwd {today[2] / before[2]:.2f}",
+                        flush=True,
+                    )
     return 0
 
 

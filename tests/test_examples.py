@@ -47,3 +47,17 @@ def test_compare_presets_prints_the_quality_signal_and_draws(tmp_path):
         assert 0.5 < orientation <= 1.0, row
     for preset in ("default", "learned"):
         assert (tmp_path / f"{preset}_a_b.png").stat().st_size > 10_000
+
+
+@pytest.mark.slow
+def test_benchmark_layers_baseline_times_both_paths_with_the_same_matches():
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    out = subprocess.run(
+        [sys.executable, str(EXAMPLES / "benchmark_layers.py"), "--threads", "1",
+         "--batches", "2", "--repeats", "1", "--samples", "60", "--baseline"],
+        capture_output=True, text=True, timeout=300, env=env, check=True,
+    ).stdout
+    rows = [line.split("|") for line in out.splitlines() if line.startswith("| cpu")]
+    assert [row[1].strip() for row in rows] == ["cpu", "cpu, earlier paths"], out
+    assert rows[0][-2] == rows[1][-2], out  # the same hard accuracy on both paths
+    assert re.search(r"today / earlier at B = 2: forward \d+\.\d+, fwd\+bwd \d+\.\d+", out), out
