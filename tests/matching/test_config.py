@@ -6,6 +6,7 @@ import dataclasses
 import re
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from unispec_torch.errors import ConfigError
@@ -39,6 +40,7 @@ def test_presets_and_config_validation():
         dict(spectral_subset=2.5),
         dict(pre_refine_passes=-1),
         dict(family_queries=0),
+        dict(sinkhorn_iterations=0),
     ):
         with pytest.raises(ConfigError, match=next(iter(bad))):
             ShapeMatcher(**bad)
@@ -59,3 +61,18 @@ def test_every_default_is_justified_in_the_results():
     for name, default in fields.items():
         shown = rows[name].strip()
         assert shown.split()[0].strip("`").strip('"') == str(default), (name, shown, default)
+
+
+def test_sinkhorn_iterations_reach_the_soft_matrix():
+    import warnings
+
+    from unispec_torch.errors import ConvergenceWarning
+    from unispec_torch.mesh.synthetic import synthetic_pair
+
+    pair = synthetic_pair(0, resolution=1)
+    with pytest.warns(ConvergenceWarning, match="did not converge in 1 iterations"):
+        ShapeMatcher(num_samples=60, sinkhorn_iterations=1).match(*pair)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", ConvergenceWarning)
+        result = ShapeMatcher(num_samples=60).match(*pair)
+    np.testing.assert_allclose(result.soft.sum(1), 1.0, atol=1e-2)

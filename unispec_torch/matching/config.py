@@ -46,7 +46,9 @@ class MatcherConfig:
     width; None = median nearest-neighbour heuristic), ``signature_weight`` (``lambda`` of
     eq. 6, applied after block normalisation when ``normalize_signatures``), ``dim``
     (embedding dimension), ``orthogonalize`` (SLH), ``balance`` (degree balancing of R
-    against P and Q), ``temperature`` (Sinkhorn), ``assignment`` (``"embedding"`` = the paper;
+    against P and Q), ``temperature`` (Sinkhorn), ``sinkhorn_iterations`` (its iteration cap:
+    at 200 the soft matrix of TOSCA_r pairs kept rows 0.5-2% off and warned; docs/results.md,
+    "Why the defaults"), ``assignment`` (``"embedding"`` = the paper;
     ``"signatures"`` = assignment on the combined signature distance; ``"slh"`` = on the
     SLH affinity only: ablations).
 
@@ -143,6 +145,7 @@ class MatcherConfig:
     orthogonalize: bool = True
     balance: bool = True
     temperature: float = 0.05
+    sinkhorn_iterations: int = 1000
     assignment: str = "embedding"
     anchor_features: int = 12
     anchor_candidates: int = 6
@@ -231,6 +234,7 @@ class MatcherConfig:
         for name in (
             "spectral_size",
             "spectral_subset",
+            "sinkhorn_iterations",
             "family_queries",
             "relaxed_anchor_candidates",
             "relaxed_max_triples",

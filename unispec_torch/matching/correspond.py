@@ -132,6 +132,7 @@ def _run_layers(batch, penalties, config: MatcherConfig) -> list[Assignment]:
             orthogonalize=cfg.orthogonalize,
             balance=cfg.balance,
             temperature=cfg.temperature,
+            max_iter=cfg.sinkhorn_iterations,
         )
         soft, cost = res.soft, res.cost
     else:
@@ -147,7 +148,13 @@ def _run_layers(batch, penalties, config: MatcherConfig) -> list[Assignment]:
         from unispec_torch.functional.assignment import sinkhorn
 
         scale = cost[ms[:, :, None] & mt[:, None, :]].abs().mean().clamp_min(1e-12)
-        soft = sinkhorn(cost / scale, mask_s=ms, mask_t=mt, temperature=cfg.temperature)
+        soft = sinkhorn(
+            cost / scale,
+            mask_s=ms,
+            mask_t=mt,
+            temperature=cfg.temperature,
+            max_iter=cfg.sinkhorn_iterations,
+        )
     out = []
     cost = cost.detach().cpu().double().numpy()
     soft = soft.detach().cpu().float().numpy()
