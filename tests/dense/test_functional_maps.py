@@ -47,6 +47,29 @@ def test_zoomout_fixes_a_rough_initial_map(synthetic, coarse):
     assert (perm[point_map] == torch.arange(mesh.num_vertices)).double().mean() > 0.97
 
 
+def test_zoomout_fine_step_schedule(synthetic):
+    """Coarser steps from ``fine_from`` on: the same final size and map quality, the plain
+    schedule when the fine step equals the step, and both-or-neither arguments."""
+    mesh, ops, perm = synthetic
+    evals, evecs, mass = normalize_eigenbasis(ops["evals"], ops["evecs"], ops["mass"])
+    evecs_t = evecs[perm]
+    inverse = torch.argsort(perm)
+    landmarks = torch.arange(0, mesh.num_vertices, 25)
+    C0, _ = landmark_functional_map(
+        evals, evecs, evals, evecs_t, landmarks, inverse[landmarks], size=8
+    )
+    plain = zoomout(evecs, evecs_t, C0, final_size=30, step=2)
+    same = zoomout(evecs, evecs_t, C0, final_size=30, step=2, fine_step=2, fine_from=16)
+    torch.testing.assert_close(same, plain, rtol=0, atol=0)
+    coarse = zoomout(evecs, evecs_t, C0, final_size=30, step=2, fine_step=5, fine_from=16)
+    assert coarse.shape == (30, 30)
+    point_map = nearest_neighbor(evecs[:, :30] @ coarse, evecs_t[:, :30])
+    assert (perm[point_map] == torch.arange(mesh.num_vertices)).double().mean() > 0.97
+    for bad in (dict(fine_step=4), dict(fine_from=10), dict(fine_step=0, fine_from=10)):
+        with pytest.raises(ConfigError, match="fine_"):
+            zoomout(evecs, evecs_t, C0, final_size=30, step=2, **bad)
+
+
 def test_landmark_heat_kernels_formula_rows_and_errors(synthetic):
     _, ops, _ = synthetic
     evals, evecs, _ = normalize_eigenbasis(ops["evals"], ops["evecs"], ops["mass"])

@@ -113,7 +113,9 @@ def dense_correspondence(
     initial_size: int = 20,
     final_size: int = 100,
     step: int = 4,
-    num_subset: int = 4000,
+    fine_step: int | None = 8,
+    fine_from: int | None = 100,
+    num_subset: int = 3000,
     commutativity: float = 0.1,
     num_times: int = 4,
     robust_iterations: int = 3,
@@ -154,7 +156,12 @@ def dense_correspondence(
         final_size: ``K`` of the last ZoomOut level (clipped to the eigenpairs given).
         step: ZoomOut size increment per level (4 instead of 2: half the levels, the same
             accuracy on FAUST_r, ``docs/results.md``, "Speed").
+        fine_step, fine_from: from ``fine_from`` eigenpairs on, the levels grow by
+            ``fine_step`` (:func:`zoomout`; None, None: ``step`` throughout).
         num_subset: vertices per shape used by the ZoomOut iterations.
+            ``num_subset = 3000`` with ``fine_step = 8`` above 100 eigenpairs took the dense
+            step on a 5K pair at 200 eigenpairs from about 8 to 3.5 s at the same accuracy
+            (docs/results.md, "A cheaper dense step").
         commutativity, num_times, robust_iterations: :func:`landmark_functional_map`.
         bijective, coarse_assignment, orthogonal: :func:`zoomout`.
         refine_iterations: refits of the final map from the subsets mapped to every vertex of
@@ -258,6 +265,8 @@ def dense_correspondence(
         C0,
         final_size=final_size,
         step=step,
+        fine_step=fine_step,
+        fine_from=fine_from,
         source_subset=sub_s,
         target_subset=sub_t,
         bijective=bijective,

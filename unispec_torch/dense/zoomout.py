@@ -98,6 +98,8 @@ def zoomout(
     *,
     final_size: int,
     step: int = 1,
+    fine_step: int | None = None,
+    fine_from: int | None = None,
     source_subset: Tensor | None = None,
     target_subset: Tensor | None = None,
     bijective: bool = False,
@@ -128,6 +130,8 @@ def zoomout(
         evecs_s: float ``[N_s, K]``; evecs_t: float ``[N_t, K]`` (unit-area normalised).
         functional_map: float ``[k0, k0]`` initial map.
         final_size: ``K_final`` (``k0 <= K_final <= K``); step: size increment per level.
+        fine_step, fine_from: from ``fine_from`` eigenpairs on, levels grow by ``fine_step``
+            instead (both None: ``step`` throughout; the fine levels cost the most).
         source_subset, target_subset: long vertex subsets for the iterations (default all).
         bijective, coarse_assignment, sinkhorn_temperature: see above.
         orthogonal: replace each level's ``C`` by its nearest orthogonal matrix (for
@@ -162,6 +166,11 @@ def zoomout(
     if final_size < k0:
         raise ConfigError(f"final_size ({final_size}) is smaller than the initial map ({k0})")
     step = _check_size(step, "step")
+    if (fine_step is None) != (fine_from is None):
+        raise ConfigError("fine_step and fine_from go together (both None: step throughout)")
+    if fine_step is not None:
+        fine_step = _check_size(fine_step, "fine_step")
+        fine_from = _check_size(fine_from, "fine_from")
     check_choice(coarse_assignment, "coarse_assignment", _COARSE)
     device = evecs_s.device
     sub_s = (
@@ -202,7 +211,8 @@ def zoomout(
             h_s, h_t = guide.features(k, sub_s, sub_t, reference)
             query = torch.cat([query, fade * h_s], 1)
             reference = torch.cat([reference, fade * h_t], 1)
-        new = min(k + step, final_size) if k < final_size else k
+        grow = fine_step if fine_step is not None and k >= fine_from else step
+        new = min(k + grow, final_size) if k < final_size else k
         if first and coarse_assignment is not None:
             cost = torch.cdist(query, reference)[None]
             if coarse_assignment == "lap":
