@@ -113,8 +113,8 @@ def dense_correspondence(
     initial_size: int = 20,
     final_size: int = 100,
     step: int = 4,
-    fine_step: int | None = 8,
-    fine_from: int | None = 100,
+    fine_step: int | None = None,
+    fine_from: int | None = None,
     num_subset: int = 3000,
     commutativity: float = 0.1,
     num_times: int = 4,
@@ -157,11 +157,12 @@ def dense_correspondence(
         step: ZoomOut size increment per level (4 instead of 2: half the levels, the same
             accuracy on FAUST_r, ``docs/results.md``, "Speed").
         fine_step, fine_from: from ``fine_from`` eigenpairs on, the levels grow by
-            ``fine_step`` (:func:`zoomout`; None, None: ``step`` throughout).
-        num_subset: vertices per shape used by the ZoomOut iterations.
-            ``num_subset = 3000`` with ``fine_step = 8`` above 100 eigenpairs took the dense
-            step on a 5K pair at 200 eigenpairs from about 8 to 3.5 s at the same accuracy
-            (docs/results.md, "A cheaper dense step").
+            ``fine_step`` (:func:`zoomout`; None, None: ``step`` throughout, the default:
+            8 from 100 on saved a further 1.3 s per 5K pair but lost about 1% on TOSCA_r
+            check pairs, docs/results.md, "A cheaper dense step").
+        num_subset: vertices per shape used by the ZoomOut iterations (3000 instead of 4000:
+            the dense step on a 5K pair at 200 eigenpairs about 8 -> 4.8 s, the check
+            pairs' means within 0.5%, docs/results.md, "A cheaper dense step").
         commutativity, num_times, robust_iterations: :func:`landmark_functional_map`.
         bijective, coarse_assignment, orthogonal: :func:`zoomout`.
         refine_iterations: refits of the final map from the subsets mapped to every vertex of
