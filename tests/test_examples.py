@@ -61,3 +61,29 @@ def test_benchmark_layers_baseline_times_both_paths_with_the_same_matches():
     assert [row[1].strip() for row in rows] == ["cpu", "cpu, earlier paths"], out
     assert rows[0][-2] == rows[1][-2], out  # the same hard accuracy on both paths
     assert re.search(r"today / earlier at B = 2: forward \d+\.\d+, fwd\+bwd \d+\.\d+", out), out
+
+
+@pytest.mark.slow
+def test_compare_dense_options_scores_each_option_set_and_resumes(tmp_path):
+    import numpy as np
+
+    from unispec_torch.mesh.synthetic import synthetic_pair
+
+    (tmp_path / "corres").mkdir()
+    for name, mesh in zip(("a", "b"), synthetic_pair(0, resolution=1)):
+        mesh.to_trimesh().export(tmp_path / f"{name}.off")
+        np.savetxt(tmp_path / "corres" / f"{name}.vts", np.arange(1, mesh.num_vertices + 1), "%d")
+    (tmp_path / "pairs.txt").write_text("a b\n")
+    output = tmp_path / "rows.csv"
+    command = [sys.executable, str(EXAMPLES / "compare_dense_options.py"), str(tmp_path),
+               "--options", "{}", '{"num_subset": 300}', "--output", str(output)]
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    out = subprocess.run(command, capture_output=True, text=True, timeout=300, env=env,
+                         check=True).stdout
+    rows = [line.split("|") for line in out.splitlines() if line.startswith("| `")]
+    assert [row[1].strip() for row in rows] == ['`{}`', '`{"num_subset": 300}`'], out
+    assert all(float(row[2]) < 5.0 for row in rows), out  # x100: a near-isometric pair
+    assert len(output.read_text().splitlines()) == 3  # header + one row per option set
+    again = subprocess.run(command, capture_output=True, text=True, timeout=300, env=env,
+                           check=True).stdout
+    assert "[1/1]" not in again and len(output.read_text().splitlines()) == 3, again
