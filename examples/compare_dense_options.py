@@ -74,7 +74,9 @@ def main() -> int:
             writer.writeheader()
         for number, pair in enumerate(pairs, 1):
             todo = [
-                (o, n) for o, n in zip(option_sets, names) if (pair.source, pair.target, n) not in done
+                (options, name)
+                for options, name in zip(option_sets, names)
+                if (pair.source, pair.target, name) not in done
             ]
             if not todo:
                 continue
