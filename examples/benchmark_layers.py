@@ -141,7 +141,7 @@ def time_setting(B: int, device: str, repeats: int, baseline: bool = False):
     samples = {old: ([], [], [], []) for old in modes}
     accuracy = {}
     for run in range(repeats + 1):  # the first run warms up
-        for old in modes:
+        for old in modes if run % 2 else modes[::-1]:  # alternate which path goes first
             if baseline:
                 use_baseline(old)
             _sync(device)

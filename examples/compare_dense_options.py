@@ -6,7 +6,10 @@ are the dense step's alone. Each option set is a JSON object of keywords of
 ``{"fine_step": 8, "fine_from": 100}``; ``{}`` is today's default). Scored as the field
 scores (mean geodesic error on every ground-truth point / sqrt(target area), x100); the
 per-pair rows go to ``--output`` (resumable: pairs already there are skipped), then a table
-of means, seconds and better/worse counts against the first option set.
+of means, seconds and better/worse counts against the first option set, over the pairs of
+this run that have every set. The dense bases are computed with the prepared shapes, so the
+seconds are the dense step's own (an option set with another ``eigenpairs`` than the
+default's also pays its eigensolve).
 
 Usage::
 
@@ -47,19 +50,25 @@ def main() -> int:
     from unispec_torch.dense import dense_from_match
     from unispec_torch.matching import ShapeMatcher
     from unispec_torch.mesh import GeodesicSolver, load_mesh
-    from unispec_torch.metrics import template_point_errors
+    from unispec_torch.metrics import dense_point_predictions, template_point_errors
 
     torch.set_num_threads(1)
     option_sets = [json.loads(text) for text in args.options]
     names = [json.dumps(o, sort_keys=True) for o in option_sets]
     collection = ShapeCollection(args.folder, pairs=args.pairs)
     pairs = list(collection)[: args.limit]
+    wanted = {(p.source, p.target) for p in pairs}
     rows = []
-    if args.output.exists():
+    new_file = not args.output.exists() or args.output.stat().st_size == 0
+    if not new_file:
         with open(args.output, newline="") as f:
-            rows = [r for r in csv.DictReader(f) if r["options"] in names]
+            rows = [
+                r for r in csv.DictReader(f)
+                if r["options"] in names and (r["source"], r["target"]) in wanted
+            ]
     done = {(r["source"], r["target"], r["options"]) for r in rows}
-    matcher = ShapeMatcher("default")
+    # the dense bases come with the prepared shapes (once per mesh), outside the timings
+    matcher = ShapeMatcher("default", prepare_dense=True)
     prepared = {}
 
     def prepare(name, path):
@@ -67,11 +76,11 @@ def main() -> int:
             prepared[name] = matcher.prepare(load_mesh(path))
         return prepared[name]
 
-    new_file = not args.output.exists()
-    with open(args.output, "a", newline="") as f:
+    with open(args.output, "w" if new_file else "a", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=["source", "target", "options", "error", "seconds"])
         if new_file:
             writer.writeheader()
+            f.flush()
         for number, pair in enumerate(pairs, 1):
             todo = [
                 (options, name)
@@ -86,12 +95,12 @@ def main() -> int:
             gt_source = result.source_mesh.from_input(pair.gt_source)
             gt_target = result.target_mesh.from_input(pair.gt_target)
             solver = GeodesicSolver(result.target_mesh)
-            dense_from_match(result)  # the dense bases once, outside the timings
             for options, name in todo:
                 clock = time.perf_counter()
                 point_map = dense_from_match(result, **options)
                 seconds = time.perf_counter() - clock
-                error = template_point_errors(solver, point_map[gt_source], gt_target).mean
+                predicted = dense_point_predictions(gt_source, point_map)
+                error = template_point_errors(solver, predicted, gt_target).mean
                 row = dict(source=pair.source, target=pair.target, options=name,
                            error=f"{100 * error:.4f}", seconds=f"{seconds:.2f}")
                 writer.writerow(row)

@@ -103,6 +103,7 @@ def score_pair(
     from unispec_torch.mesh import GeodesicSolver
     from unispec_torch.metrics import (
         auc,
+        dense_point_predictions,
         error_curve,
         sparse_point_predictions,
         template_point_errors,
@@ -122,7 +123,7 @@ def score_pair(
         to_mesh_t = result.target_mesh.from_input(pair.gt_target[points])
         if dense:
             point_map = dense_from_match(result)
-            predicted = np.where(to_mesh_s >= 0, point_map[np.maximum(to_mesh_s, 0)], -1)
+            predicted = dense_point_predictions(to_mesh_s, point_map)
         else:
             predicted = sparse_point_predictions(to_mesh_s, result.source_samples, result.matches)
         sym = None

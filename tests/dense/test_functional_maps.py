@@ -47,7 +47,7 @@ def test_zoomout_fixes_a_rough_initial_map(synthetic, coarse):
     assert (perm[point_map] == torch.arange(mesh.num_vertices)).double().mean() > 0.97
 
 
-def test_zoomout_fine_step_schedule(synthetic):
+def test_zoomout_fine_step_schedule(synthetic, monkeypatch):
     """Coarser steps from ``fine_from`` on: the same final size and map quality, the plain
     schedule when the fine step equals the step, and both-or-neither arguments."""
     mesh, ops, perm = synthetic
@@ -61,7 +61,21 @@ def test_zoomout_fine_step_schedule(synthetic):
     plain = zoomout(evecs, evecs_t, C0, final_size=30, step=2)
     same = zoomout(evecs, evecs_t, C0, final_size=30, step=2, fine_step=2, fine_from=16)
     torch.testing.assert_close(same, plain, rtol=0, atol=0)
+    import importlib
+
+    # the package re-exports the function under the module's name
+    zoomout_module = importlib.import_module("unispec_torch.dense.zoomout")
+
+    sizes = []
+    fit = zoomout_module._pointwise_functional_map
+
+    def counted(phi_s, phi_t, *args):
+        sizes.append(phi_s.shape[1])
+        return fit(phi_s, phi_t, *args)
+
+    monkeypatch.setattr(zoomout_module, "_pointwise_functional_map", counted)
     coarse = zoomout(evecs, evecs_t, C0, final_size=30, step=2, fine_step=5, fine_from=16)
+    assert sizes == [10, 12, 14, 16, 21, 26, 30, 30]  # step 2 up to 16, then 5
     assert coarse.shape == (30, 30)
     point_map = nearest_neighbor(evecs[:, :30] @ coarse, evecs_t[:, :30])
     assert (perm[point_map] == torch.arange(mesh.num_vertices)).double().mean() > 0.97

@@ -161,6 +161,16 @@ def test_polar_factor_float32_gram_route_matches_float64_svd(shape):
     assert abs(float(torch.linalg.matrix_norm(ours, "fro") ** 2) - len(values)) < 1e-4
 
 
+def test_polar_factor_small_rtol_and_empty_inputs_take_the_svd():
+    # below GRAM_MIN_RTOL the Gram route would resolve noise directions: the SVD keeps a
+    # factor of norm 1; an empty matrix has an empty factor
+    rng = np.random.default_rng(11)
+    x = torch.tensor(_repeated_singular_values(30, 30, rng, [3.0, 2.0, 1.0, 0.5])).float()
+    factor = polar_factor(x[None], rtol=1e-7)[0]
+    assert float(torch.linalg.matrix_norm(factor, 2)) < 1.0 + 1e-4
+    assert polar_factor(torch.zeros(2, 0, 3)).shape == (2, 0, 3)
+
+
 def test_slh_padding_never_changes_a_result():
     rng = np.random.default_rng(9)
     mats = [torch.tensor(rng.uniform(0, 1, s)) for s in [(5, 7), (8, 6)]]

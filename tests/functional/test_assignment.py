@@ -50,12 +50,15 @@ def test_sinkhorn_numpy_scaling_equals_the_torch_loop(dtype):
 
     rng = np.random.default_rng(3)
     K = torch.tensor(np.exp(-rng.uniform(0, 8, (3, 6, 5))), dtype=dtype)
-    K[2, 4:] = 0.0  # padded rows
+    K[2, 4:] = 0.0  # padded rows: no mass either
     a = torch.ones(3, 6, 1, dtype=dtype)
+    a[2, 4:] = 0.0
     b = torch.full((3, 1, 5), 1.2, dtype=dtype)
     tiny = torch.finfo(dtype).tiny
     ours = _scaling_block(K, a, b, 7, tiny, numpy=True)
     loop = _scaling_block(K, a, b, 7, tiny, numpy=False)
+    for x, y in zip(_scaling_block(K, a, b, 7, tiny), ours):  # the CPU's default: NumPy
+        torch.testing.assert_close(x, y, rtol=0, atol=0)
     for x, y in zip(ours, loop):
         assert x.shape == y.shape and x.dtype == dtype
         torch.testing.assert_close(x, y, rtol=1e-5 if dtype == torch.float32 else 1e-12, atol=0)

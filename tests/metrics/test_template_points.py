@@ -7,7 +7,11 @@ import pytest
 
 from unispec_torch.errors import TensorError
 from unispec_torch.mesh import GeodesicSolver
-from unispec_torch.metrics import sparse_point_predictions, template_point_errors
+from unispec_torch.metrics import (
+    dense_point_predictions,
+    sparse_point_predictions,
+    template_point_errors,
+)
 
 
 @pytest.fixture(scope="module")
@@ -45,6 +49,15 @@ def test_flips_against_the_mirror_list(target):
     assert truth.mean == 0.0 and truth.flip_rate == 0.0
     assert flipped.flip_rate > 0.95  # every off-plane point landed on its mirror
     assert flipped.eligible.sum() == truth.eligible.sum() > 0.5 * len(gt)
+
+
+def test_dense_predictions_keep_removed_vertices_unmatched():
+    # -1 (a vertex the repair removed) must not read the map's last entry
+    assert dense_point_predictions(np.array([2, -1, 0]), np.array([5, 6, 7])).tolist() == [
+        7, -1, 5,
+    ]
+    with pytest.raises(TensorError, match="point_map covers 3"):
+        dense_point_predictions(np.array([3]), np.array([5, 6, 7]))
 
 
 def test_sparse_predictions_and_bad_input(target):

@@ -248,11 +248,18 @@ def spatial_affinity(
     return flush_tiny(torch.exp(-exponent)).masked_fill(~keep, 0.0)
 
 
-#: float32 polar factors come from a float64 eigensolve of the Gram matrix down to this
-#: ``rtol``: its error in the weakest kept direction, ``eps_64 / rtol^2``, stays below the
-#: float32 SVD's ``eps_32 / rtol`` for any ``rtol > eps_64 / eps_32`` (1.9e-9), and it took
-#: 0.15-0.2 s against 0.4 s for 32 matrices of 200 x 200 (docs/results.md, "Layers").
-GRAM_MIN_RTOL = 2e-9
+#: On the CPU, float32 polar factors come from a float64 eigensolve of the Gram matrix when
+#: ``rtol`` is at least this: the squared singular values are then resolved to a relative
+#: ``eps_64 / rtol^2`` <= 2e-4 at the threshold (1.6e-6 at the float32 default 1.2e-5, where
+#: a float32 SVD is off by ``eps_32 / rtol`` = 1e-2), and it took 0.15-0.2 s against 0.4 s
+#: for 32 matrices of 200 x 200 (docs/results.md, "Layers"). Below it (towards
+#: ``sqrt(eps_64)``) the Gram route would keep noise directions at full weight: the SVD.
+GRAM_MIN_RTOL = 1e-6
+
+
+def _safe_inverse(s: Tensor, keep: Tensor) -> Tensor:
+    """``1 / s`` where ``keep``, else 0 (no division by the dropped singular values)."""
+    return torch.where(keep, 1.0 / torch.where(keep, s, torch.ones_like(s)), 0.0)
 
 
 def _singular_triplets_by_gram(x: Tensor, rtol: float):
@@ -265,8 +272,7 @@ def _singular_triplets_by_gram(x: Tensor, rtol: float):
     evals, right = torch.linalg.eigh(y.mT @ y)
     s = evals.clamp_min(0.0).sqrt()
     keep = s > rtol * s.amax(-1, keepdim=True)
-    inverse = torch.where(keep, 1.0 / torch.where(keep, s, torch.ones_like(s)), 0.0)
-    left = (y @ right) * inverse.unsqueeze(-2)
+    left = (y @ right) * _safe_inverse(s, keep).unsqueeze(-2)
     return (right, s, left, keep) if wide else (left, s, right, keep)
 
 
@@ -285,7 +291,8 @@ class _PolarFactor(torch.autograd.Function):
 
     @staticmethod
     def forward(ctx, x: Tensor, rtol: float):
-        if x.dtype == torch.float32 and rtol >= GRAM_MIN_RTOL:
+        gram = x.dtype == torch.float32 and x.device.type == "cpu" and rtol >= GRAM_MIN_RTOL
+        if gram and min(x.shape[-2:]) > 0:  # float64 eigh not yet timed on GPUs
             u, s, v, keep = _singular_triplets_by_gram(x, rtol)
         else:
             u, s, vh = torch.linalg.svd(x, full_matrices=False)
@@ -305,7 +312,7 @@ class _PolarFactor(torch.autograd.Function):
         both = keep.unsqueeze(-1) & keep.unsqueeze(-2)
         denom = torch.where(both, s.unsqueeze(-1) + s.unsqueeze(-2), torch.ones_like(k))
         gamma = torch.where(both, (k - k.mT) / denom, torch.zeros_like(k))
-        s_inv = torch.where(keep, 1.0 / torch.where(keep, s, torch.ones_like(s)), 0.0)
+        s_inv = _safe_inverse(s, keep)
         gv = grad @ v
         ug = u.mT @ grad
         left = (gv - u @ (u.mT @ gv)) * s_inv.unsqueeze(-2)  # (I - UU^T) G V S^-1
@@ -333,10 +340,10 @@ def polar_factor(x: Tensor, *, rtol: float | None = None) -> Tensor:
 
     Singular values at or below ``rtol * s_max`` are treated as 0 (their directions are left
     out), so a rank-deficient matrix gives a partial isometry; ``rtol=None`` takes
-    :func:`default_singular_rtol` of ``x``'s dtype. float64 input: an SVD. float32 input:
-    ``eigh`` of the smaller Gram matrix ``X^T X`` (or ``X X^T``) in float64, so ``U V^T = X V
-    S^-1 V^T`` (more accurate than a float32 SVD down to ``rtol`` =
-    :data:`GRAM_MIN_RTOL`, and twice as fast here; smaller ``rtol``: the SVD). Custom
+    :func:`default_singular_rtol` of ``x``'s dtype. float64 input, or any input off the CPU:
+    an SVD. float32 on the CPU: ``eigh`` of the smaller Gram matrix ``X^T X`` (or ``X X^T``)
+    in float64, so ``U V^T = X V S^-1 V^T`` (more accurate than a float32 SVD and twice as
+    fast here, for ``rtol >=`` :data:`GRAM_MIN_RTOL`; a smaller ``rtol``: the SVD). Custom
     backward: exact and finite for repeated singular values (only ``1 / (s_i + s_j)``
     appears). No validation.
 

@@ -12,6 +12,7 @@ import torch
 from scipy.optimize import linear_sum_assignment
 from torch import Tensor
 
+from unispec_torch._threads import single_blas_thread
 from unispec_torch.errors import ConvergenceWarning, SolverError
 from unispec_torch.functional._validation import (
     check_float,
@@ -72,7 +73,8 @@ def cost_scale(cost: Tensor, mask_s: Tensor, mask_t: Tensor) -> Tensor:
 
 #: An unconverged plan is always rounded to its bounds; beyond this row marginal error (1%
 #: of a row's mass) it also gets a :class:`ConvergenceWarning` (at the default temperature
-#: and 200 iterations the error is 1e-4 - 1e-3, too small to warn about on every match).
+#: and 200 iterations the error on the layers' synthetic benchmark is 1e-4 - 1e-3, too small
+#: to warn about; the matcher's sharper costs needed more iterations, ``sinkhorn_iterations``).
 SINKHORN_WARN_ERROR = 1e-2
 
 
@@ -165,7 +167,9 @@ def _scaling_block(
     a, b = a_col.numpy(), b_row.mT.contiguous().numpy()
     u = np.empty(a.shape, dtype=kernel.dtype)
     v = np.ones(b.shape, dtype=kernel.dtype)
-    with np.errstate(over="ignore", divide="ignore", invalid="ignore"):  # checked by caller
+    # errors: checked by the caller; one BLAS thread, as torch's own loop ran (NumPy's pool
+    # is not bound by torch.set_num_threads, and 2 cores oversubscribe)
+    with single_blas_thread(), np.errstate(over="ignore", divide="ignore", invalid="ignore"):
         for _ in range(steps):
             np.matmul(kernel, v, out=u)
             np.maximum(u, tiny, out=u)

@@ -47,8 +47,8 @@ class MatcherConfig:
     eq. 6, applied after block normalisation when ``normalize_signatures``), ``dim``
     (embedding dimension), ``orthogonalize`` (SLH), ``balance`` (degree balancing of R
     against P and Q), ``temperature`` (Sinkhorn), ``sinkhorn_iterations`` (its iteration cap:
-    at 200 the soft matrix of TOSCA_r pairs kept rows 0.5-2% off and warned; docs/results.md,
-    "Why the defaults"), ``assignment`` (``"embedding"`` = the paper;
+    at 200 the soft matrix of TOSCA_r cat5 -> cat9 kept marginals 1.8% off and warned;
+    docs/results.md, "Why the defaults"), ``assignment`` (``"embedding"`` = the paper;
     ``"signatures"`` = assignment on the combined signature distance; ``"slh"`` = on the
     SLH affinity only: ablations).
 

@@ -63,6 +63,7 @@ from unispec_torch.metrics.ground_truth import (
 from unispec_torch.metrics.summary import summarize, summarize_batch
 from unispec_torch.metrics.template_points import (
     PointErrors,
+    dense_point_predictions,
     sparse_point_predictions,
     template_point_errors,
 )
@@ -85,5 +86,6 @@ __all__ = [
     "dense_geodesic_errors",
     "PointErrors",
     "template_point_errors",
+    "dense_point_predictions",
     "sparse_point_predictions",
 ]

@@ -29,7 +29,12 @@ import torch
 
 from unispec_torch.errors import TensorError
 
-__all__ = ["PointErrors", "template_point_errors", "sparse_point_predictions"]
+__all__ = [
+    "PointErrors",
+    "dense_point_predictions",
+    "sparse_point_predictions",
+    "template_point_errors",
+]
 
 
 @dataclass
@@ -181,6 +186,24 @@ def template_point_errors(
         eligible = both & (separation > min_separation)
         flipped = eligible & (to_mirror < errors)
     return PointErrors(errors, flipped, eligible, float(scale))
+
+
+def dense_point_predictions(gt_source, point_map) -> np.ndarray:
+    """Predictions on ground-truth points from a dense map: ``int64 [G]``, the image of the
+    point's source vertex, -1 where the point has none (``gt_source`` -1: a vertex the mesh
+    repair removed; a plain ``point_map[gt_source]`` would read the last vertex there).
+
+    Example:
+        >>> dense_point_predictions([2, -1, 0], np.array([5, 6, 7]))
+        array([ 7, -1,  5])
+    """
+    gt = _indices(gt_source, "gt_source")
+    point_map = _indices(point_map, "point_map")
+    if gt.max(initial=-1) >= len(point_map):
+        raise TensorError(
+            f"gt_source holds vertex {int(gt.max())} but point_map covers {len(point_map)}"
+        )
+    return np.where(gt >= 0, point_map[np.maximum(gt, 0)], -1)
 
 
 def sparse_point_predictions(gt_source, source_vertices, matches) -> np.ndarray:
