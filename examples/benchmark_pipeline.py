@@ -12,9 +12,10 @@ Variants: ``now`` (the defaults), ``batched`` (``geodesics="batched"``: graph-pi
 batched heat fields), ``parallel`` (``prepare_workers=2``: the two meshes prepared in forked
 processes at once; the floor stays serial), ``fast`` (both), ``before`` (the dense step's
 ZoomOut ``step=2``: the dense path before the speed work of docs/results.md, "Speed"),
-``dense100`` (the dense step on 100 eigenpairs, the default before the tenth session) and
-``cli`` (what ``match --dense`` runs: ``prepare_workers=2`` and ``prepare_dense``, the dense
-basis solved in the two workers).
+``dense100`` (the dense step on 100 eigenpairs, the default before the tenth session),
+``subset4000`` (ZoomOut on 4000-vertex subsets, the default before the eleventh) and ``cli``
+(what ``match --dense`` runs: ``prepare_workers=2`` and ``prepare_dense``, the dense basis
+solved in the two workers).
 
     python examples/benchmark_pipeline.py --repeats 3
     python examples/benchmark_pipeline.py --cases faust --variants now batched before
@@ -87,14 +88,17 @@ def _run_case(case: str, variant: str) -> dict:
         "before": {},
         "dense100": {"dense_eigenpairs": 100},
         "cli": {"prepare_workers": 2, "prepare_dense": dense},
+        "subset4000": {},
     }[variant]
+    # the dense step's options of the variants that time an earlier dense step
+    dense_options = {"before": {"step": 2}, "subset4000": {"num_subset": 4000}}.get(variant, {})
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # convergence / doubt warnings are not timed here
         start = time.perf_counter()
         result = ShapeMatcher(**overrides).match(*paths)
         if dense:
             clock = time.perf_counter()
-            dense_from_match(result, **({"step": 2} if variant == "before" else {}))
+            dense_from_match(result, **dense_options)
             row["dense"] = time.perf_counter() - clock
         row["total"] = time.perf_counter() - start
     for stage in STAGES:
@@ -110,7 +114,7 @@ def _parse() -> argparse.Namespace:
         "--variants",
         nargs="+",
         default=["now"],
-        choices=["now", "batched", "parallel", "fast", "before", "dense100", "cli"],
+        choices=["now", "batched", "parallel", "fast", "before", "dense100", "cli", "subset4000"],
     )
     parser.add_argument("--repeats", type=int, default=3, help="runs per case and variant")
     parser.add_argument("--threads", type=int, default=1, help="torch and BLAS threads")
