@@ -16,9 +16,9 @@ from unispec_torch.dense import (
 from unispec_torch.errors import ConfigError, TensorError
 
 
-@pytest.mark.parametrize("coarse", [None, "lap", "sinkhorn"])
-def test_zoomout_fixes_a_rough_initial_map(synthetic, coarse):
-    """A map fitted on 8-dimensional landmarks only, then upsampled: close to the identity."""
+def _rough_start(synthetic):
+    """Unit-area bases of the synthetic pair and a functional map fitted on 8-dimensional
+    landmarks only: ``(mesh, perm, inverse, evecs, evecs_t, C0)``."""
     mesh, ops, perm = synthetic
     evals, evecs, mass = normalize_eigenbasis(ops["evals"], ops["evecs"], ops["mass"])
     evecs_t = evecs[perm]
@@ -27,6 +27,13 @@ def test_zoomout_fixes_a_rough_initial_map(synthetic, coarse):
     C0, _ = landmark_functional_map(
         evals, evecs, evals, evecs_t, landmarks, inverse[landmarks], size=8
     )
+    return mesh, perm, inverse, evecs, evecs_t, C0
+
+
+@pytest.mark.parametrize("coarse", [None, "lap", "sinkhorn"])
+def test_zoomout_fixes_a_rough_initial_map(synthetic, coarse):
+    """A map fitted on 8-dimensional landmarks only, then upsampled: close to the identity."""
+    mesh, perm, inverse, evecs, evecs_t, C0 = _rough_start(synthetic)
     sub_s = torch.arange(0, mesh.num_vertices, 3)
     sub_t = inverse[sub_s]
     C = zoomout(
@@ -50,14 +57,7 @@ def test_zoomout_fixes_a_rough_initial_map(synthetic, coarse):
 def test_zoomout_fine_step_schedule(synthetic, monkeypatch):
     """Coarser steps from ``fine_from`` on: the same final size and map quality, the plain
     schedule when the fine step equals the step, and both-or-neither arguments."""
-    mesh, ops, perm = synthetic
-    evals, evecs, mass = normalize_eigenbasis(ops["evals"], ops["evecs"], ops["mass"])
-    evecs_t = evecs[perm]
-    inverse = torch.argsort(perm)
-    landmarks = torch.arange(0, mesh.num_vertices, 25)
-    C0, _ = landmark_functional_map(
-        evals, evecs, evals, evecs_t, landmarks, inverse[landmarks], size=8
-    )
+    mesh, perm, inverse, evecs, evecs_t, C0 = _rough_start(synthetic)
     plain = zoomout(evecs, evecs_t, C0, final_size=30, step=2)
     same = zoomout(evecs, evecs_t, C0, final_size=30, step=2, fine_step=2, fine_from=16)
     torch.testing.assert_close(same, plain, rtol=0, atol=0)
