@@ -42,12 +42,14 @@ def _parse() -> argparse.Namespace:
 ARGS = _parse()
 set_thread_variables(ARGS.threads)  # before numpy / torch load their BLAS
 
+import functools  # noqa: E402
 import statistics  # noqa: E402
 import time  # noqa: E402
 import warnings  # noqa: E402
 
 import torch  # noqa: E402
 
+from unispec_torch.functional import affinity, assignment  # noqa: E402
 from unispec_torch.nn import UnifiedSpectralCorrespondence  # noqa: E402
 
 
@@ -104,19 +106,16 @@ def _sync(device: str) -> None:
         torch.cuda.synchronize()
 
 
+# today's float32 internals, kept here so that --baseline can switch back to them
+TODAY = (assignment._scaling_block, affinity.GRAM_MIN_RTOL)
+
+
 def use_baseline(old: bool) -> None:
     """Switch the float32 layer internals between today's paths and the earlier ones (a float32
     SVD for the polar factor, the torch Sinkhorn scaling loop): the same math, for A/B timing."""
-    import functools
-
-    from unispec_torch.functional import affinity, assignment
-
-    if not hasattr(assignment, "_today_scaling_block"):
-        assignment._today_scaling_block = assignment._scaling_block
-        affinity._today_gram_min_rtol = affinity.GRAM_MIN_RTOL
-    today = assignment._today_scaling_block
-    assignment._scaling_block = functools.partial(today, numpy=False) if old else today
-    affinity.GRAM_MIN_RTOL = float("inf") if old else affinity._today_gram_min_rtol
+    block, rtol = TODAY
+    assignment._scaling_block = functools.partial(block, numpy=False) if old else block
+    affinity.GRAM_MIN_RTOL = float("inf") if old else rtol
 
 
 def time_setting(B: int, device: str, repeats: int, baseline: bool = False):
