@@ -46,6 +46,7 @@ def test_rows_resume_and_summary(tmp_path, collection):
         assert 0.6 < row["orientation"] <= 1.0  # the final map keeps the surface orientation
         # the sample-level map is scored too; the dense map refines it
         assert row["mean_error"] < row["coarse_error"] < CATASTROPHIC
+        assert 0 < row["dense_stray"] < 1.0 and not row["doubtful"]  # close to the samples
     assert set(curves) == {"animal0->animal1", "animal1->animal0"}
     assert all(curve.shape == (101,) for curve in curves.values())
     # resumed: nothing left to do, the CSV keeps its rows
@@ -80,3 +81,15 @@ def test_two_workers_give_the_same_rows(tmp_path, collection):
     )
     key = lambda rows: sorted((r["source"], r["target"], r["mean_error"]) for r in rows)  # noqa: E731
     assert key(one) == key(two)
+
+
+def test_a_straying_dense_map_makes_the_row_doubtful(tmp_path, collection):
+    """``doubt_dense_stray`` below every map's stray: each row is doubtful, with the stray."""
+    from unispec_torch.errors import DoubtfulMatchWarning
+
+    with pytest.warns(DoubtfulMatchWarning, match="strays"):
+        rows, _ = run_benchmark(
+            collection, tmp_path / "r.csv", overrides={**OPTIONS, "doubt_dense_stray": 1e-3},
+            progress=False,
+        )
+    assert all(row["doubtful"] and row["dense_stray"] > 1e-3 for row in rows)

@@ -21,3 +21,9 @@ def format_quantity(value, spec: str = ".4f", missing: str = "n/a") -> str:
     except TypeError:
         return str(value)
     return format(value, spec)
+
+
+def pair_label(result) -> str:
+    """``"source -> target"`` from a match result's mesh names, or ``"this pair"``."""
+    names = [getattr(mesh, "name", None) for mesh in (result.source_mesh, result.target_mesh)]
+    return " -> ".join(map(str, names)) if all(names) else "this pair"

@@ -55,6 +55,9 @@ class PairScore:
     coarse_from_match`; dense runs only), which the dense map should not exceed;
     ``twin_margin``, ``curvature_agreement``, ``orientation``, ``doubtful``: the matcher's
     ground-truth-free quality signals (:class:`~unispec_torch.matching.quality.MatchQuality`);
+    ``dense_stray``: how far the dense map strays from the sample-level map, in target sample
+    spacings (:func:`~unispec_torch.dense.dense_map_doubts`, whose reasons also make the row
+    ``doubtful``);
     ``family``: the anchor search's message.
     """
 
@@ -69,6 +72,7 @@ class PairScore:
     twin_margin: float = math.nan
     curvature_agreement: float = math.nan
     orientation: float = math.nan
+    dense_stray: float = math.nan
     doubtful: bool = False
     family: str = ""
     seconds: float = math.nan
@@ -99,7 +103,7 @@ def score_pair(
     distinct image costs more than the match on FAUST_r), or all (None). Library errors become
     ``status = "error: ..."``.
     """
-    from unispec_torch.dense import coarse_from_match, dense_from_match
+    from unispec_torch.dense import coarse_from_match, dense_from_match, dense_map_doubts
     from unispec_torch.mesh import GeodesicSolver
     from unispec_torch.metrics import (
         auc,
@@ -121,8 +125,11 @@ def score_pair(
             points = np.sort(rng.choice(pair.num_points, num_points, replace=False))
         to_mesh_s = result.source_mesh.from_input(pair.gt_source[points])
         to_mesh_t = result.target_mesh.from_input(pair.gt_target[points])
+        dense_reasons = []
         if dense:
             point_map = dense_from_match(result)
+            with contextlib.suppress(ConfigError):  # no matched sample: no stray, NaN
+                score.dense_stray, dense_reasons = dense_map_doubts(result, point_map)
             predicted = dense_point_predictions(to_mesh_s, point_map)
         else:
             predicted = sparse_point_predictions(to_mesh_s, result.source_samples, result.matches)
@@ -153,7 +160,7 @@ def score_pair(
         score.twin_margin = result.quality.twin_margin
         score.curvature_agreement = result.quality.descriptor_agreement
         score.orientation = result.quality.orientation
-    score.doubtful = result.doubtful
+    score.doubtful = result.doubtful or bool(dense_reasons)
     score.family = "; ".join(result.anchors.messages)
     return score
 

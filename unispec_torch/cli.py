@@ -228,7 +228,7 @@ def _run_match(args) -> int:
         _require_matplotlib("--plot")
     if args.dense:
         try:
-            from unispec_torch.dense import dense_from_match
+            from unispec_torch.dense import dense_from_match, dense_map_doubts
         except ImportError as exc:
             raise _ArgumentError(f"--dense is unavailable: {exc}") from exc
     matcher = ShapeMatcher(
@@ -260,6 +260,10 @@ def _run_match(args) -> int:
     arrays["hard"] = result.hard.astype(np.int64)
     _save_npz(out, arrays)
     print(result.summary())
+    if dense is not None:
+        stray, reasons = dense_map_doubts(result, dense)
+        doubt = f"; DOUBTFUL: {'; '.join(reasons)}" if reasons else ""
+        print(f"dense map: {stray:.2f} target sample spacings from the sample-level map{doubt}")
     times = ", ".join(f"{k} {v:.2f}" for k, v in result.timings.items())
     print(f"timings (s): {times}")
     summary = None

@@ -76,7 +76,7 @@ def test_auto_bijective_takes_the_one_way_map_when_the_two_way_map_strays(monkey
 
     monkeypatch.setattr(from_match, "coarse_disagreement", strays)
     np.testing.assert_array_equal(from_match.dense_from_match(result, final_size=40), one_way)
-    assert len(calls) == 2
+    assert len(calls) == 3  # the two-way map, the one-way map, the final doubt check
 
 
 def test_a_straying_map_on_the_finer_basis_is_chosen_on_the_fallback_basis(monkeypatch):
@@ -99,7 +99,7 @@ def test_a_straying_map_on_the_finer_basis_is_chosen_on_the_fallback_basis(monke
 
     monkeypatch.setattr(from_match, "coarse_disagreement", strays_once)
     np.testing.assert_array_equal(from_match.dense_from_match(result), coarser)
-    assert len(calls) == 2  # the two-way maps on 60, then on 30 eigenpairs
+    assert len(calls) == 3  # the two-way maps on 60, then on 30 eigenpairs; the doubt check
     calls.clear()  # without a fallback: the one-way map on the same basis
     result.config = dataclasses.replace(result.config, dense_fallback_eigenpairs=None)
     np.testing.assert_array_equal(from_match.dense_from_match(result), one_way)
@@ -125,4 +125,32 @@ def test_the_fallback_also_lowers_an_explicit_final_size(monkeypatch):
     monkeypatch.setattr(from_match, "coarse_disagreement", strays_once)
     # final_size 50 > the fallback: one step down to 30 eigenpairs, not a recursion on 50
     np.testing.assert_array_equal(from_match.dense_from_match(result, final_size=50), coarser)
-    assert len(calls) == 2
+    assert len(calls) == 3  # 50 and 30 eigenpairs, then the doubt check
+
+
+def test_dense_map_doubts_names_a_straying_map():
+    import dataclasses
+
+    from unispec_torch.dense import (
+        coarse_disagreement,
+        coarse_from_match,
+        dense_from_match,
+        dense_map_doubts,
+    )
+    from unispec_torch.errors import DoubtfulMatchWarning
+    from unispec_torch.matching import ShapeMatcher
+
+    source, target = synthetic_pair(0, resolution=1)
+    result = ShapeMatcher(num_samples=60).match(source, target)
+    dense = dense_from_match(result, final_size=40)
+    stray, reasons = dense_map_doubts(result, dense)
+    assert stray == coarse_disagreement(result, dense) and reasons == []
+    # a map sent backwards along the vertex order strays far: named, with its figure
+    wrong = coarse_from_match(result)[::-1].copy()
+    stray, reasons = dense_map_doubts(result, wrong)
+    assert stray > result.config.doubt_dense_stray and f"{stray:.2f}" in reasons[0]
+    result.config = dataclasses.replace(result.config, doubt_dense_stray=None)
+    assert dense_map_doubts(result, wrong)[1] == []
+    result.config = dataclasses.replace(result.config, doubt_dense_stray=1e-3)
+    with pytest.warns(DoubtfulMatchWarning, match="sample-level map"):
+        np.testing.assert_array_equal(dense_from_match(result, final_size=40), dense)

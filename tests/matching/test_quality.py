@@ -49,6 +49,7 @@ def test_clear_match_is_not_doubtful():
         (0.05, 0.05, 0.88, "beat a twin"),
         (math.nan, 0.5, 0.88, "mean curvature"),
         (math.nan, 0.05, 0.2, "orientation agreement 0.20"),
+        (math.nan, 0.3, 0.7, "both weak"),  # each above its own threshold, together doubtful
     ],
 )
 def test_each_signal_can_raise_a_doubt(margin, descriptor, orientation, reason):
@@ -57,6 +58,18 @@ def test_each_signal_can_raise_a_doubt(margin, descriptor, orientation, reason):
     )
     assert quality.doubtful and any(reason in r for r in quality.reasons)
     assert quality.summary().startswith("DOUBTFUL")
+
+
+def test_one_weak_signal_alone_is_no_doubt():
+    """The joint rule needs both: orientation 0.7 with curvature 0.9, or 0.85 with 0.7."""
+    for descriptor, orientation in ((0.1, 0.7), (0.3, 0.85)):
+        quality = assess_match(
+            _pair(math.nan, descriptor=descriptor), np.arange(10), orientation, MatcherConfig()
+        )
+        assert not quality.doubtful, quality.reasons
+    off = MatcherConfig(doubt_joint_orientation=0.0)
+    quality = assess_match(_pair(math.nan, descriptor=0.3), np.arange(10), 0.7, off)
+    assert not quality.doubtful
 
 
 def test_single_family_and_no_descriptor_give_nan_not_doubt():
@@ -72,6 +85,11 @@ def test_thresholds_are_checked():
         MatcherConfig(doubt_twin_margin=1.5)
     with pytest.raises(ConfigError, match="dense_eigenpairs"):
         MatcherConfig(dense_eigenpairs=0)
+    with pytest.raises(ConfigError, match="doubt_joint_descriptor_agreement"):
+        MatcherConfig(doubt_joint_descriptor_agreement=-0.1)
+    with pytest.raises(ConfigError, match="doubt_dense_stray"):
+        MatcherConfig(doubt_dense_stray=0.0)
+    assert MatcherConfig(doubt_dense_stray=None).doubt_dense_stray is None
 
 
 def test_a_real_match_carries_its_quality():

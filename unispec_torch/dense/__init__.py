@@ -35,6 +35,7 @@ from unispec_torch.dense.from_match import (
     coarse_disagreement,
     coarse_from_match,
     dense_from_match,
+    dense_map_doubts,
 )
 from unispec_torch.dense.landmarks import landmark_functional_map, landmark_heat_kernels
 from unispec_torch.dense.module import DenseCorrespondence
@@ -67,6 +68,7 @@ __all__ = [
     "dense_correspondence",
     "dense_from_match",
     "coarse_from_match",
+    "dense_map_doubts",
     "coarse_disagreement",
     "soft_to_landmarks",
     "spectral_transfer",

@@ -2,15 +2,19 @@
 
 from __future__ import annotations
 
+import contextlib
+import warnings
+
 import numpy as np
 import torch
 
+from unispec_torch._format import pair_label
 from unispec_torch.dense._checks import (
     _check_size,
 )
 from unispec_torch.dense.bases import pair_bases
 from unispec_torch.dense.correspondence import dense_correspondence
-from unispec_torch.errors import ConfigError
+from unispec_torch.errors import ConfigError, DoubtfulMatchWarning
 
 
 def dense_from_match(
@@ -41,7 +45,8 @@ def dense_from_match(
     into it (docs/results.md, "Non-isometric pairs"). With learned features
     (``features="learned"``) the prepared shapes keep them per vertex, and they join the
     final search at the config's ``dense_descriptor_weight`` (``descriptors`` of
-    :func:`dense_correspondence`).
+    :func:`dense_correspondence`). A map that strays far from the sample-level one
+    (:func:`dense_map_doubts`) raises a :class:`~unispec_torch.errors.DoubtfulMatchWarning`.
 
     Example:
         >>> from unispec_torch.matching import ShapeMatcher
@@ -50,10 +55,23 @@ def dense_from_match(
         >>> dense_from_match(result).shape == (result.source_mesh.num_vertices,)
         True
     """
+    point_map = _dense_map(result, dtype=dtype, device=device, eigenpairs=eigenpairs, **options)
+    with contextlib.suppress(ConfigError):  # the result keeps no sample distances: no check
+        _, reasons = dense_map_doubts(result, point_map)
+        if reasons:
+            warnings.warn(f"{pair_label(result)}: {'; '.join(reasons)}", DoubtfulMatchWarning,
+                          stacklevel=2)
+    return point_map
+
+
+def _dense_map(
+    result, *, dtype=torch.float32, device=None, eigenpairs: int | None = None, **options
+) -> np.ndarray:
+    """:func:`dense_from_match` without the final check (its ``"auto"`` choice recurses here)."""
     config = getattr(result, "config", None)
     bijective = options.pop("bijective", getattr(config, "dense_bijective", True))
     if bijective == "auto":
-        two_way = dense_from_match(
+        two_way = _dense_map(
             result, dtype=dtype, device=device, eigenpairs=eigenpairs, bijective=True, **options
         )
         strayed = coarse_disagreement(result, two_way)
@@ -67,11 +85,11 @@ def dense_from_match(
                 # the finer basis does not fit this pair (parts of other proportions): choose
                 # on the basis where the choice was measured (docs/results.md, "Dense step on
                 # 200 eigenpairs"); final_size too, or the recursion would keep the finer one
-                return dense_from_match(
+                return _dense_map(
                     result, dtype=dtype, device=device, eigenpairs=fallback, bijective="auto",
                     **{**options, "final_size": fallback},
                 )
-        one_way = dense_from_match(
+        one_way = _dense_map(
             result, dtype=dtype, device=device, eigenpairs=eigenpairs, bijective=False, **options
         )
         ratio = getattr(config, "dense_auto_ratio", 1.1)
@@ -187,6 +205,41 @@ def coarse_disagreement(result, point_map) -> float:
     nearest = np.argmin(np.asarray(target.sample_distances)[:, images], axis=0)
     distances = np.asarray(target.sample_distances)[nearest[inverse], point_map]
     return float(distances.mean() / (target.spacing * target.d_max))
+
+
+def dense_map_doubts(result, point_map) -> tuple[float, list[str]]:
+    """Why to doubt a dense map, without ground truth: ``(stray, reasons)``.
+
+    ``stray`` is :func:`coarse_disagreement` (target sample spacings between the dense map
+    and the sample-level map); a reason is given when it exceeds the config's
+    ``doubt_dense_stray`` (None = never). The dense map is fitted to the samples' matches, so
+    a good one stays within about one spacing of them (FAUST_r 0.61-0.68); where it strays
+    farther it has moved whole regions, which the samples did not ask for (docs/results.md,
+    "Non-isometric pairs"). :func:`coarse_from_match` is the map to compare with.
+
+    Args:
+        result: a :class:`~unispec_torch.matching.MatchResult`; point_map: int ``[N_s]``.
+
+    Returns:
+        ``(stray: float, reasons: list[str])``; ``reasons`` empty when nothing is doubted.
+
+    Example:
+        >>> from unispec_torch.matching import ShapeMatcher
+        >>> from unispec_torch.mesh.synthetic import synthetic_pair
+        >>> result = ShapeMatcher(num_samples=60).match(*synthetic_pair(0, resolution=1))
+        >>> stray, reasons = dense_map_doubts(result, dense_from_match(result))
+        >>> stray < 1.0 and reasons == []
+        True
+    """
+    stray = coarse_disagreement(result, point_map)
+    threshold = getattr(getattr(result, "config", None), "doubt_dense_stray", None)
+    reasons = []
+    if threshold is not None and stray > threshold:
+        reasons.append(
+            f"the dense map strays {stray:.2f} target sample spacings from the sample-level "
+            f"map (above {threshold:g}): compare it with coarse_from_match(result)"
+        )
+    return stray, reasons
 
 
 def _operators_of_size(operators, shape, mesh, k: int):

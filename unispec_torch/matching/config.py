@@ -87,7 +87,12 @@ class MatcherConfig:
     Quality (:mod:`~unispec_torch.matching.quality`): a match is ``doubtful`` when the
     anchor family beat its twin by less than ``doubt_twin_margin`` of the curvature test, when
     the final map's curvature rank correlation is below ``doubt_descriptor_agreement``, or
-    its orientation agreement below ``doubt_orientation``. A twin margin below
+    its orientation agreement below ``doubt_orientation``, or when both are weak at once:
+    orientation below ``doubt_joint_orientation`` *and* curvature agreement below
+    ``doubt_joint_descriptor_agreement`` (a map of parts onto parts of other proportions);
+    the dense map is doubtful when it strays more than ``doubt_dense_stray`` target sample
+    spacings from the sample-level map (:func:`~unispec_torch.dense.dense_map_doubts`). A
+    twin margin below
     ``second_opinion_margin`` carries the runner-up twin family through stages 3-4 too, and
     the runner-up's final map wins when its curvature agreement is clearly higher, or higher
     and its orientation agreement above the winner's by ``second_opinion_orientation``
@@ -175,6 +180,9 @@ class MatcherConfig:
     doubt_twin_margin: float = 0.15
     doubt_descriptor_agreement: float = 0.6
     doubt_orientation: float = 0.6
+    doubt_joint_orientation: float = 0.8
+    doubt_joint_descriptor_agreement: float = 0.75
+    doubt_dense_stray: float | None = 1.0
     second_opinion_margin: float = 0.25
     second_opinion_orientation: float = 0.1
     relaxed_anchors_below: float | None = 0.8
@@ -254,6 +262,8 @@ class MatcherConfig:
             "doubt_twin_margin",
             "doubt_descriptor_agreement",
             "doubt_orientation",
+            "doubt_joint_orientation",
+            "doubt_joint_descriptor_agreement",
             "second_opinion_margin",
             "second_opinion_orientation",
             "relaxed_anchors_below",
@@ -276,6 +286,7 @@ class MatcherConfig:
         for name in (
             "consensus_tolerance",
             "dense_descriptor_weight",
+            "doubt_dense_stray",
             "family_curvature_scale",
             "sigma",
         ):

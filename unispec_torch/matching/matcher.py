@@ -20,6 +20,7 @@ import warnings
 import numpy as np
 import torch
 
+from unispec_torch._format import pair_label
 from unispec_torch._threads import single_blas_thread, torch_threads
 from unispec_torch.errors import ConfigError, DoubtfulMatchWarning
 from unispec_torch.matching._timing import start_clock, stopwatch
@@ -249,10 +250,8 @@ def _carry_totals(winner: MatchResult, rival: MatchResult, keys) -> None:
 
 def _warn_if_doubtful(result: MatchResult) -> MatchResult:
     if result.doubtful:
-        names = [getattr(mesh, "name", None) for mesh in (result.source_mesh, result.target_mesh)]
-        label = " -> ".join(map(str, names)) if all(names) else "this pair"
         warnings.warn(
-            f"{label}: the match is doubtful: {'; '.join(result.quality.reasons)}",
+            f"{pair_label(result)}: the match is doubtful: {'; '.join(result.quality.reasons)}",
             DoubtfulMatchWarning,
             stacklevel=3,
         )

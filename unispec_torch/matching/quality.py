@@ -14,6 +14,11 @@ of the truth's. What tells it apart is an extrinsic descriptor, and how clearly 
 - ``orientation`` (agreement of sample triples, 0.8-0.9 correct, 0.1-0.2 mirrored) and
   ``matched_fraction``.
 
+Two weak signals together also make a match doubtful: an orientation agreement and a
+curvature agreement each a little below every good map's (``doubt_joint_*``) are what a map
+of parts onto parts of other proportions reads (a long-legged relative matched with the
+strict anchors: 0.68 and 0.71, mean error 0.74 / sqrt(area)), where either alone is not.
+
 A match is ``doubtful`` when any signal crosses its :class:`~unispec_torch.matching.
 MatcherConfig` threshold (``doubt_*``; evidence in ``docs/results.md``); ``reasons`` says
 which, in words a user can act on.
@@ -95,5 +100,13 @@ def assess_match(pair, matches: np.ndarray, orientation: float, config) -> Match
         )
     if orientation < cfg.doubt_orientation:
         quality.reasons.append(f"orientation agreement {orientation:.2f} (a mirrored map?)")
+    elif (
+        orientation < cfg.doubt_joint_orientation
+        and agreement < cfg.doubt_joint_descriptor_agreement
+    ):
+        quality.reasons.append(
+            f"orientation agreement {orientation:.2f} and curvature rank correlation "
+            f"{agreement:.2f} are both weak (parts matched to parts of other proportions?)"
+        )
     quality.doubtful = bool(quality.reasons)
     return quality
