@@ -93,3 +93,22 @@ def test_a_straying_dense_map_makes_the_row_doubtful(tmp_path, collection):
             progress=False,
         )
     assert all(row["doubtful"] and row["dense_stray"] > 1e-3 for row in rows)
+
+
+def test_resuming_an_older_file_says_which_columns_it_lacks(tmp_path, collection):
+    """A CSV written before ``dense_stray`` existed: resumed in its own columns, with a warning."""
+    import csv
+
+    from unispec_torch.benchmark import CSV_FIELDS
+    from unispec_torch.errors import UnispecWarning
+
+    output = tmp_path / "old.csv"
+    old_fields = [name for name in CSV_FIELDS if name != "dense_stray"]
+    with open(output, "w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=old_fields)
+        writer.writeheader()
+        for pair in collection:  # every pair done: nothing is matched again
+            writer.writerow({"source": pair.source, "target": pair.target, "status": "ok"})
+    with pytest.warns(UnispecWarning, match="no column dense_stray"):
+        rows, curves = run_benchmark(collection, output, overrides=OPTIONS, progress=False)
+    assert len(rows) == 2 and curves == {} and all(math.isnan(r["dense_stray"]) for r in rows)

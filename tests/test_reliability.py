@@ -115,7 +115,7 @@ def test_b2_config_type_errors_are_config_errors():
 # ----------------------------------------------------------------------------- B3 - B8
 
 
-def test_b3_written_indices_refer_to_the_files(files, tmp_path):
+def test_b3_written_indices_refer_to_the_files(files, tmp_path, capsys):
     folder, v, _ = files
     out = tmp_path / "o.npz"
     # source b.off = a.off with 10 unused vertices written first
@@ -133,6 +133,8 @@ def test_b3_written_indices_refer_to_the_files(files, tmp_path):
     dense = data["dense"]
     assert dense.shape == (10 + len(v),) and (dense[:10] == -1).all()
     assert np.mean(dense[10:] == np.arange(len(v))) >= 0.9
+    # how far the dense map strays from the sample-level map: a line of the summary
+    assert "target sample spacings from the sample-level map" in capsys.readouterr().out
 
 
 def test_b4_uv_seam_is_welded_and_mapped_back(files, tmp_path):

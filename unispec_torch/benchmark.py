@@ -21,6 +21,7 @@ import csv
 import math
 import os
 import time
+import warnings
 from collections import OrderedDict
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field, fields
@@ -28,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from unispec_torch.errors import ConfigError, UnispecError
+from unispec_torch.errors import ConfigError, UnispecError, UnispecWarning
 
 __all__ = [
     "CATASTROPHIC",
@@ -269,6 +270,14 @@ def run_benchmark(
     if not new_file:  # resume in the file's own columns (an older file may lack some)
         with open(output, newline="") as handle:
             fields = next(csv.reader(handle), fields)
+        missing = [name for name in CSV_FIELDS if name not in fields]
+        if missing:
+            warnings.warn(
+                f"{output} has no column {', '.join(missing)} (an older benchmark's file): "
+                f"its new rows are written without them; start a new file to have them",
+                UnispecWarning,
+                stacklevel=2,
+            )
     with open(output, "a", newline="") as handle:
         writer = csv.DictWriter(handle, fieldnames=fields, extrasaction="ignore")
         if new_file:

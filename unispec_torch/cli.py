@@ -24,6 +24,7 @@ Exit codes: 0 success, 2 bad input (the message goes to stderr), 1 unexpected fa
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import sys
 import warnings
@@ -255,15 +256,19 @@ def _run_match(args) -> int:
         raise _ArgumentError("--symmetry needs --ground-truth")
     result = matcher.match(source, target)
     dense = dense_from_match(result) if args.dense else None
+    dense_line = None
+    if dense is not None:
+        with contextlib.suppress(UnispecError):  # no sample distances: no line (nor a warning)
+            stray, reasons = dense_map_doubts(result, dense)
+            dense_line = f"dense map: {stray:.2f} target sample spacings from the sample-level map"
+            dense_line += " (DOUBTFUL: see the warning)" if reasons else ""
     arrays = _file_indices(result, dense)
     arrays["soft"] = result.soft.astype(np.float32)
     arrays["hard"] = result.hard.astype(np.int64)
     _save_npz(out, arrays)
     print(result.summary())
-    if dense is not None:
-        stray, reasons = dense_map_doubts(result, dense)
-        doubt = f"; DOUBTFUL: {'; '.join(reasons)}" if reasons else ""
-        print(f"dense map: {stray:.2f} target sample spacings from the sample-level map{doubt}")
+    if dense_line is not None:
+        print(dense_line)
     times = ", ".join(f"{k} {v:.2f}" for k, v in result.timings.items())
     print(f"timings (s): {times}")
     summary = None

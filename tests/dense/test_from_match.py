@@ -75,8 +75,10 @@ def test_auto_bijective_takes_the_one_way_map_when_the_two_way_map_strays(monkey
         return 10.0 if len(calls) == 1 else 1.0
 
     monkeypatch.setattr(from_match, "coarse_disagreement", strays)
-    np.testing.assert_array_equal(from_match.dense_from_match(result, final_size=40), one_way)
+    chosen = from_match.dense_from_match(result, final_size=40)
+    np.testing.assert_array_equal(chosen, one_way)
     assert len(calls) == 3  # the two-way map, the one-way map, the final doubt check
+    np.testing.assert_array_equal(calls[-1], chosen)  # the check sees the returned map
 
 
 def test_a_straying_map_on_the_finer_basis_is_chosen_on_the_fallback_basis(monkeypatch):
@@ -98,8 +100,10 @@ def test_a_straying_map_on_the_finer_basis_is_chosen_on_the_fallback_basis(monke
         return 10.0 if len(calls) == 1 else 0.0
 
     monkeypatch.setattr(from_match, "coarse_disagreement", strays_once)
-    np.testing.assert_array_equal(from_match.dense_from_match(result), coarser)
+    chosen = from_match.dense_from_match(result)
+    np.testing.assert_array_equal(chosen, coarser)
     assert len(calls) == 3  # the two-way maps on 60, then on 30 eigenpairs; the doubt check
+    np.testing.assert_array_equal(calls[-1], chosen)
     calls.clear()  # without a fallback: the one-way map on the same basis
     result.config = dataclasses.replace(result.config, dense_fallback_eigenpairs=None)
     np.testing.assert_array_equal(from_match.dense_from_match(result), one_way)
@@ -124,12 +128,15 @@ def test_the_fallback_also_lowers_an_explicit_final_size(monkeypatch):
 
     monkeypatch.setattr(from_match, "coarse_disagreement", strays_once)
     # final_size 50 > the fallback: one step down to 30 eigenpairs, not a recursion on 50
-    np.testing.assert_array_equal(from_match.dense_from_match(result, final_size=50), coarser)
+    chosen = from_match.dense_from_match(result, final_size=50)
+    np.testing.assert_array_equal(chosen, coarser)
     assert len(calls) == 3  # 50 and 30 eigenpairs, then the doubt check
+    np.testing.assert_array_equal(calls[-1], chosen)
 
 
 def test_dense_map_doubts_names_a_straying_map():
     import dataclasses
+    import warnings
 
     from unispec_torch.dense import (
         coarse_disagreement,
@@ -154,3 +161,12 @@ def test_dense_map_doubts_names_a_straying_map():
     result.config = dataclasses.replace(result.config, doubt_dense_stray=1e-3)
     with pytest.warns(DoubtfulMatchWarning, match="sample-level map"):
         np.testing.assert_array_equal(dense_from_match(result, final_size=40), dense)
+    # no sample distances kept: a two-way map comes back unchecked (the "auto" choice needs
+    # them), and the doubts say why they cannot be computed
+    result.source = dataclasses.replace(result.source, sample_distances=None)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", DoubtfulMatchWarning)
+        unchecked = dense_from_match(result, final_size=40, bijective=True)
+    assert unchecked.shape == dense.shape
+    with pytest.raises(ConfigError, match="sample distances"):
+        dense_map_doubts(result, dense)

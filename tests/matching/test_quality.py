@@ -67,6 +67,11 @@ def test_one_weak_signal_alone_is_no_doubt():
             _pair(math.nan, descriptor=descriptor), np.arange(10), orientation, MatcherConfig()
         )
         assert not quality.doubtful, quality.reasons
+    # a curvature agreement below its own threshold gives one reason, not the joint one too
+    quality = assess_match(_pair(math.nan, descriptor=0.5), np.arange(10), 0.7, MatcherConfig())
+    assert len(quality.reasons) == 1 and "mean curvature" in quality.reasons[0]
+    nan = assess_match(_pair(math.nan, descriptor=math.nan), np.arange(10), 0.7, MatcherConfig())
+    assert not nan.doubtful  # no curvature measured: the joint rule has nothing to join
     off = MatcherConfig(doubt_joint_orientation=0.0)
     quality = assess_match(_pair(math.nan, descriptor=0.3), np.arange(10), 0.7, off)
     assert not quality.doubtful

@@ -46,7 +46,8 @@ def dense_from_match(
     (``features="learned"``) the prepared shapes keep them per vertex, and they join the
     final search at the config's ``dense_descriptor_weight`` (``descriptors`` of
     :func:`dense_correspondence`). A map that strays far from the sample-level one
-    (:func:`dense_map_doubts`) raises a :class:`~unispec_torch.errors.DoubtfulMatchWarning`.
+    (:func:`dense_map_doubts`) raises a :class:`~unispec_torch.errors.DoubtfulMatchWarning`
+    (not checked when the result keeps no sample distances).
 
     Example:
         >>> from unispec_torch.matching import ShapeMatcher
@@ -222,6 +223,10 @@ def dense_map_doubts(result, point_map) -> tuple[float, list[str]]:
 
     Returns:
         ``(stray: float, reasons: list[str])``; ``reasons`` empty when nothing is doubted.
+
+    Raises:
+        ConfigError: the result keeps no sample distances or matches (as
+        :func:`coarse_disagreement`), or ``point_map`` has the wrong shape.
 
     Example:
         >>> from unispec_torch.matching import ShapeMatcher

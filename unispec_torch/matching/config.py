@@ -89,7 +89,8 @@ class MatcherConfig:
     the final map's curvature rank correlation is below ``doubt_descriptor_agreement``, or
     its orientation agreement below ``doubt_orientation``, or when both are weak at once:
     orientation below ``doubt_joint_orientation`` *and* curvature agreement below
-    ``doubt_joint_descriptor_agreement`` (a map of parts onto parts of other proportions);
+    ``doubt_joint_descriptor_agreement`` (a map of parts onto parts of other proportions;
+    ``doubt_joint_orientation = 0`` = never);
     the dense map is doubtful when it strays more than ``doubt_dense_stray`` target sample
     spacings from the sample-level map (:func:`~unispec_torch.dense.dense_map_doubts`). A
     twin margin below

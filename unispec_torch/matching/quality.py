@@ -42,7 +42,8 @@ class MatchQuality:
         twin_margin: float in ``[0, 1]`` or NaN; num_families: anchor families found.
         descriptor_agreement: float (1 = descriptor order kept) or NaN (no descriptor).
         orientation: float in ``[0, 1]``; matched_fraction: float in ``[0, 1]``.
-        doubtful: any signal below its threshold; reasons: one sentence per signal.
+        doubtful: any signal below its threshold, or orientation and curvature agreement both
+            below their joint thresholds; reasons: one sentence per signal.
         second_opinion: what the runner-up twin's final map scored, when it was run
             (:meth:`ShapeMatcher._second_opinion <unispec_torch.matching.ShapeMatcher>`).
     """
@@ -100,9 +101,9 @@ def assess_match(pair, matches: np.ndarray, orientation: float, config) -> Match
         )
     if orientation < cfg.doubt_orientation:
         quality.reasons.append(f"orientation agreement {orientation:.2f} (a mirrored map?)")
-    elif (
+    elif (  # a curvature agreement below its own threshold has given its reason already
         orientation < cfg.doubt_joint_orientation
-        and agreement < cfg.doubt_joint_descriptor_agreement
+        and cfg.doubt_descriptor_agreement <= agreement < cfg.doubt_joint_descriptor_agreement
     ):
         quality.reasons.append(
             f"orientation agreement {orientation:.2f} and curvature rank correlation "
