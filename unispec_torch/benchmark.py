@@ -142,8 +142,7 @@ def score_pair(
         errors = template_point_errors(solver, predicted, to_mesh_t, sym_target=sym)
         if dense:  # the sample-level map's error: what the dense step should not exceed
             with contextlib.suppress(ConfigError):  # no matched sample: NaN, the row stays
-                coarse = coarse_from_match(result)
-                coarse = np.where(to_mesh_s >= 0, coarse[np.maximum(to_mesh_s, 0)], -1)
+                coarse = dense_point_predictions(to_mesh_s, coarse_from_match(result))
                 score.coarse_error = template_point_errors(solver, coarse, to_mesh_t).mean
     except UnispecError as exc:
         score.status = f"error: {type(exc).__name__}: {exc}"

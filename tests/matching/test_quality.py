@@ -195,10 +195,10 @@ def test_learned_features_sharpen_a_real_faust_r_dense_map(shared_data):
     preset's dense map with the features in the final search beats the same match's
     spectral-only dense map (measured 0.0111 against 0.0126 on every 5th point)."""
     from unispec_torch.data.collection import ShapeCollection
-    from unispec_torch.dense import dense_from_match
+    from unispec_torch.dense import dense_from_match, dense_map_doubts
     from unispec_torch.matching import ShapeMatcher
     from unispec_torch.mesh import GeodesicSolver
-    from unispec_torch.metrics import template_point_errors
+    from unispec_torch.metrics import dense_point_predictions, template_point_errors
 
     pair = ShapeCollection(shared_data / "faust_r", pairs=[("tr_reg_070", "tr_reg_071")])[0]
     matcher = ShapeMatcher("learned")
@@ -209,9 +209,16 @@ def test_learned_features_sharpen_a_real_faust_r_dense_map(shared_data):
     solver = GeodesicSolver(result.target_mesh)
 
     def error(point_map):
-        predicted = np.where(to_s >= 0, point_map[np.maximum(to_s, 0)], -1)
-        return template_point_errors(solver, predicted, to_t).mean
+        return template_point_errors(solver, dense_point_predictions(to_s, point_map), to_t).mean
 
-    fused = error(dense_from_match(result))
+    dense = dense_from_match(result)
+    fused = error(dense)
     spectral = error(dense_from_match(result, descriptors=None))
     assert fused < 0.016 and fused < spectral, (fused, spectral)
+    # the doubts on a real pair: the good map stays near its samples (FAUST_r 206 pairs:
+    # 0.575-0.821 spacings), a map sent the wrong way along the vertex order does not
+    stray, reasons = dense_map_doubts(result, dense)
+    assert 0.4 < stray < result.config.doubt_dense_stray and reasons == [], stray
+    assert not result.doubtful, result.quality.reasons
+    stray, reasons = dense_map_doubts(result, dense[::-1].copy())
+    assert stray > result.config.doubt_dense_stray and reasons, stray

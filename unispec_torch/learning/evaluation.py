@@ -34,7 +34,7 @@ from torch import Tensor
 from unispec_torch.dense import nearest_neighbor
 from unispec_torch.errors import TensorError
 from unispec_torch.mesh import GeodesicSolver
-from unispec_torch.metrics import PointErrors, template_point_errors
+from unispec_torch.metrics import PointErrors, dense_point_predictions, template_point_errors
 
 __all__ = [
     "DistanceTable",
@@ -122,8 +122,7 @@ def score_map(point_map, source, target, solver, *, stride: int = 1) -> PointErr
     point_map = np.asarray(point_map, dtype=np.int64)
     if source.points is None or target.points is None:
         raise TensorError("source and target need template points (prepare_shape(points=...))")
-    gt_s = source.points[::stride]
-    predicted = np.where(gt_s >= 0, point_map[np.maximum(gt_s, 0)], -1)
+    predicted = dense_point_predictions(source.points[::stride], point_map)
     sym = None if target.sym_points is None else target.sym_points[::stride]
     # the table holds rows for the template points and their mirrors: solve from the truth
     return template_point_errors(
