@@ -47,6 +47,7 @@ def test_rows_resume_and_summary(tmp_path, collection):
         # the sample-level map is scored too; the dense map refines it
         assert row["mean_error"] < row["coarse_error"] < CATASTROPHIC
         assert 0 < row["dense_stray"] < 1.0 and not row["doubtful"]  # close to the samples
+        assert row["relandmarked"] == 0  # nothing reversed to repair on two poses of one animal
     assert set(curves) == {"animal0->animal1", "animal1->animal0"}
     assert all(curve.shape == (101,) for curve in curves.values())
     # resumed: nothing left to do, the CSV keeps its rows
@@ -61,6 +62,10 @@ def test_rows_resume_and_summary(tmp_path, collection):
     assert summary["worst"][1] == max(row["mean_error"] for row in again)
     assert "2 pairs (0 failed)" in format_summary(summary)
     assert summary["worse_than_coarse"] == 0 and "sample-level map" in format_summary(summary)
+    assert summary["relandmarked"] == 0 and "reversed regions' matches on 0" in format_summary(
+        summary
+    )
+    assert all(isinstance(row["relandmarked"], int) for row in again)
 
 
 def test_errors_become_rows(tmp_path, collection):

@@ -59,6 +59,9 @@ class PairScore:
     ``dense_stray``: how far the dense map strays from the sample-level map, in target sample
     spacings (:func:`~unispec_torch.dense.dense_map_doubts`, whose reasons also make the row
     ``doubtful``);
+    ``relandmarked``: samples whose matches the dense step released because the map reversed
+    the orientation around them, when the map computed without them was kept
+    (:func:`~unispec_torch.dense.reversed_regions.relandmark_reversed`; 0 when none were);
     ``family``: the anchor search's message.
     """
 
@@ -74,6 +77,7 @@ class PairScore:
     curvature_agreement: float = math.nan
     orientation: float = math.nan
     dense_stray: float = math.nan
+    relandmarked: int = 0
     doubtful: bool = False
     family: str = ""
     seconds: float = math.nan
@@ -104,7 +108,7 @@ def score_pair(
     distinct image costs more than the match on FAUST_r), or all (None). Library errors become
     ``status = "error: ..."``.
     """
-    from unispec_torch.dense import coarse_from_match, dense_from_match, dense_map_doubts
+    from unispec_torch.dense import coarse_from_match, dense_match
     from unispec_torch.mesh import GeodesicSolver
     from unispec_torch.metrics import (
         auc,
@@ -128,9 +132,10 @@ def score_pair(
         to_mesh_t = result.target_mesh.from_input(pair.gt_target[points])
         dense_reasons = []
         if dense:
-            point_map = dense_from_match(result)
-            with contextlib.suppress(ConfigError):  # no matched sample: no stray, NaN
-                score.dense_stray, dense_reasons = dense_map_doubts(result, point_map)
+            outcome = dense_match(result, warn=True)
+            point_map = outcome.point_map
+            score.dense_stray, dense_reasons = outcome.stray, outcome.reasons
+            score.relandmarked = outcome.relandmarked
             predicted = dense_point_predictions(to_mesh_s, point_map)
         else:
             predicted = sparse_point_predictions(to_mesh_s, result.source_samples, result.matches)
@@ -203,7 +208,8 @@ def _score_in_worker(args) -> list[PairScore]:
 
 # ----------------------------------------------------------------------------- runner
 def read_results(path: str | os.PathLike) -> list[dict]:
-    """Rows of a benchmark CSV (numbers as floats, ``doubtful`` as bool)."""
+    """Rows of a benchmark CSV (numbers as floats, ``relandmarked`` as int, ``doubtful`` as
+    bool)."""
     path = Path(path)
     if not path.is_file():
         return []
@@ -216,6 +222,10 @@ def read_results(path: str | os.PathLike) -> list[dict]:
             except ValueError:
                 row[key] = math.nan
         row["doubtful"] = str(row.get("doubtful")) == "True"
+        try:  # an older file has no such column: 0
+            row["relandmarked"] = int(row.get("relandmarked") or 0)
+        except ValueError:
+            row["relandmarked"] = 0
         text = row.get("pck") or ""
         row["pck"] = np.array([float(v) for v in text.split()]) if text.strip() else None
     return rows
@@ -328,7 +338,8 @@ def summarize_results(rows: Iterable[dict]) -> dict:
     error), ``catastrophic`` (count above :data:`CATASTROPHIC`), ``flip_rate`` (mean),
     ``auc`` (mean), ``doubtful`` (count) and how many of the catastrophic pairs were flagged
     doubtful, ``coarse`` (mean sample-level error, dense runs) and ``worse_than_coarse``
-    (pairs whose dense map scored worse than it), ``seconds`` (sum)."""
+    (pairs whose dense map scored worse than it), ``relandmarked`` (pairs whose dense map was
+    recomputed without the matches of reversed regions), ``seconds`` (sum)."""
     rows = list(rows)
     ok = [
         row for row in rows if row.get("status", "ok") == "ok" and math.isfinite(row["mean_error"])
@@ -356,6 +367,7 @@ def summarize_results(rows: Iterable[dict]) -> dict:
             for row in ok
             if math.isfinite(row.get("coarse_error", math.nan))
         ),
+        "relandmarked": sum(int(row.get("relandmarked", 0)) > 0 for row in ok),
         "flip_rate": mean("flip_rate"),
         "auc": mean("auc"),
         "seconds": float(sum(row["seconds"] for row in rows if math.isfinite(row["seconds"]))),
@@ -369,7 +381,8 @@ def format_summary(summary: dict, label: str = "") -> str:
     coarse = summary.get("coarse", math.nan)
     coarse_text = (
         f"sample-level map {100 * coarse:.2f} (dense map worse on "
-        f"{summary['worse_than_coarse']}); "
+        f"{summary['worse_than_coarse']}; recomputed without reversed regions' matches on "
+        f"{summary.get('relandmarked', 0)}); "
         if math.isfinite(coarse)
         else ""
     )

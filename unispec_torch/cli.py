@@ -24,7 +24,7 @@ Exit codes: 0 success, 2 bad input (the message goes to stderr), 1 unexpected fa
 from __future__ import annotations
 
 import argparse
-import contextlib
+import math
 import os
 import sys
 import warnings
@@ -229,7 +229,7 @@ def _run_match(args) -> int:
         _require_matplotlib("--plot")
     if args.dense:
         try:
-            from unispec_torch.dense import dense_from_match, dense_map_doubts
+            from unispec_torch.dense import dense_match
         except ImportError as exc:
             raise _ArgumentError(f"--dense is unavailable: {exc}") from exc
     matcher = ShapeMatcher(
@@ -255,13 +255,18 @@ def _run_match(args) -> int:
     elif args.symmetry is not None:
         raise _ArgumentError("--symmetry needs --ground-truth")
     result = matcher.match(source, target)
-    dense = dense_from_match(result) if args.dense else None
-    dense_line = None
-    if dense is not None:
-        with contextlib.suppress(UnispecError):  # no sample distances: no line (nor a warning)
-            stray, reasons = dense_map_doubts(result, dense)
-            dense_line = f"dense map: {stray:.2f} target sample spacings from the sample-level map"
-            dense_line += " (DOUBTFUL: see the warning)" if reasons else ""
+    dense = dense_line = None
+    if args.dense:
+        outcome = dense_match(result, warn=True)
+        dense = outcome.point_map
+        if math.isfinite(outcome.stray):  # no sample distances: no line
+            dense_line = (f"dense map: {outcome.stray:.2f} target sample spacings from the "
+                          "sample-level map")
+            dense_line += " (DOUBTFUL: see the warning)" if outcome.reasons else ""
+        if outcome.relandmarked:
+            dense_line = (dense_line or "dense map") + (
+                f"; the matches of {outcome.relandmarked} samples where it reversed the "
+                "surface's orientation were released and the map recomputed without them")
     arrays = _file_indices(result, dense)
     arrays["soft"] = result.soft.astype(np.float32)
     arrays["hard"] = result.hard.astype(np.int64)

@@ -21,8 +21,12 @@ maps, and refines it below the sampling floor with spectral upsampling (ZoomOut,
   matcher's refinement restarts from;
 - :mod:`~unispec_torch.dense.disagreement`: :func:`descriptor_disagreement`, which decides
   between twin anchor families;
+- :mod:`~unispec_torch.dense.reversed_regions`: :func:`face_orientation`,
+  :func:`sample_orientation` and :func:`relandmark_reversed` (the matches of regions the map
+  reverses are released, and the map computed again);
 - :mod:`~unispec_torch.dense.from_match`: :func:`dense_from_match`, the dense stage of the
-  pipeline (a :class:`~unispec_torch.matching.MatchResult` in, a point map out).
+  pipeline (a :class:`~unispec_torch.matching.MatchResult` in, a point map out;
+  :func:`dense_match`: the same with what it measured, a :class:`DenseMatch`).
 
 Scoring a dense map is evaluation and lives in :mod:`unispec_torch.metrics`
 (:func:`~unispec_torch.metrics.dense_geodesic_errors`, re-exported here for older code).
@@ -32,10 +36,12 @@ from unispec_torch.dense.bases import normalize_eigenbasis, pair_bases
 from unispec_torch.dense.correspondence import DenseMap, dense_correspondence, soft_to_landmarks
 from unispec_torch.dense.disagreement import descriptor_disagreement
 from unispec_torch.dense.from_match import (
+    DenseMatch,
     coarse_disagreement,
     coarse_from_match,
     dense_from_match,
     dense_map_doubts,
+    dense_match,
 )
 from unispec_torch.dense.landmarks import landmark_functional_map, landmark_heat_kernels
 from unispec_torch.dense.module import DenseCorrespondence
@@ -47,6 +53,13 @@ from unispec_torch.dense.neighbors import (
     vertex_neighbors,
 )
 from unispec_torch.dense.precise import precise_map
+from unispec_torch.dense.reversed_regions import (
+    Relandmarking,
+    face_orientation,
+    landmark_distortion,
+    relandmark_reversed,
+    sample_orientation,
+)
 from unispec_torch.dense.transfer import spectral_transfer
 from unispec_torch.dense.zoomout import pointwise_functional_map, zoomout
 from unispec_torch.metrics.dense import dense_geodesic_errors
@@ -67,6 +80,13 @@ __all__ = [
     "precise_map",
     "dense_correspondence",
     "dense_from_match",
+    "dense_match",
+    "DenseMatch",
+    "Relandmarking",
+    "face_orientation",
+    "sample_orientation",
+    "relandmark_reversed",
+    "landmark_distortion",
     "coarse_from_match",
     "dense_map_doubts",
     "coarse_disagreement",

@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import contextlib
+import dataclasses
+import math
 import warnings
+from dataclasses import dataclass, field
 
 import numpy as np
 import torch
@@ -14,7 +17,36 @@ from unispec_torch.dense._checks import (
 )
 from unispec_torch.dense.bases import pair_bases
 from unispec_torch.dense.correspondence import dense_correspondence
+from unispec_torch.dense.reversed_regions import Relandmarking, relandmark_reversed
 from unispec_torch.errors import ConfigError, DoubtfulMatchWarning
+
+
+@dataclass
+class DenseMatch:
+    """The dense stage's output (:func:`dense_match`).
+
+    Attributes:
+        point_map: int64 ``[N_s]`` target vertex per source vertex.
+        stray: how far ``point_map`` strays from the sample-level map, in target sample
+            spacings (:func:`coarse_disagreement`, against the landmarks it was computed
+            from; NaN when the result keeps no sample distances).
+        reasons: why to doubt the map (:func:`dense_map_doubts`); empty when nothing is
+            doubted.
+        relandmarking: :class:`~unispec_torch.dense.reversed_regions.Relandmarking`, or None
+            when the config's ``dense_reversed_below`` is None or the result keeps no sample
+            distances.
+    """
+
+    point_map: np.ndarray
+    stray: float = math.nan
+    reasons: list = field(default_factory=list)
+    relandmarking: Relandmarking | None = None
+
+    @property
+    def relandmarked(self) -> int:
+        """Samples whose matches were released for the kept map (0 when none were)."""
+        done = self.relandmarking
+        return done.num_released if done is not None and done.accepted else 0
 
 
 def dense_from_match(
@@ -45,9 +77,13 @@ def dense_from_match(
     into it (docs/results.md, "Non-isometric pairs"). With learned features
     (``features="learned"``) the prepared shapes keep them per vertex, and they join the
     final search at the config's ``dense_descriptor_weight`` (``descriptors`` of
-    :func:`dense_correspondence`). A map that strays far from the sample-level one
+    :func:`dense_correspondence`). Where the map reverses the surface's orientation around
+    some samples (a leg on the wrong side), their matches are released and the map computed
+    again (:func:`~unispec_torch.dense.reversed_regions.relandmark_reversed`, the config's
+    ``dense_reversed_*``). A map that strays far from the sample-level one
     (:func:`dense_map_doubts`) raises a :class:`~unispec_torch.errors.DoubtfulMatchWarning`
-    (not checked when the result keeps no sample distances).
+    (not checked when the result keeps no sample distances). :func:`dense_match` returns the
+    same map with what was measured on the way.
 
     Example:
         >>> from unispec_torch.matching import ShapeMatcher
@@ -56,13 +92,61 @@ def dense_from_match(
         >>> dense_from_match(result).shape == (result.source_mesh.num_vertices,)
         True
     """
-    point_map = _dense_map(result, dtype=dtype, device=device, eigenpairs=eigenpairs, **options)
+    return dense_match(
+        result, dtype=dtype, device=device, eigenpairs=eigenpairs, warn=True, **options
+    ).point_map
+
+
+def dense_match(
+    result,
+    *,
+    dtype=torch.float32,
+    device=None,
+    eigenpairs: int | None = None,
+    warn: bool = False,
+    **options,
+) -> DenseMatch:
+    """:func:`dense_from_match` with what it measured: a :class:`DenseMatch`.
+
+    ``warn``: raise the :class:`~unispec_torch.errors.DoubtfulMatchWarning` of a doubtful
+    map (as :func:`dense_from_match` does); by default the reasons are only returned.
+
+    Example:
+        >>> from unispec_torch.matching import ShapeMatcher
+        >>> from unispec_torch.mesh.synthetic import synthetic_pair
+        >>> result = ShapeMatcher(num_samples=60).match(*synthetic_pair(0, resolution=1))
+        >>> outcome = dense_match(result)
+        >>> outcome.stray < 1.0 and outcome.reasons == [] and outcome.relandmarked == 0
+        True
+    """
+    def compute(of):
+        return _dense_map(of, dtype=dtype, device=device, eigenpairs=eigenpairs, **options)
+
+    point_map = compute(result)
+    config = getattr(result, "config", None)
+    below = getattr(config, "dense_reversed_below", None)
+    relandmarking, landmarks = None, result
+    if below is not None:
+        with contextlib.suppress(ConfigError):  # no sample distances kept: nothing to measure
+            relandmarking = relandmark_reversed(
+                result,
+                point_map,
+                compute,
+                below=below,
+                radius=config.dense_reversed_radius,
+                moved=config.dense_reversed_moved,
+                share=config.dense_reversed_share,
+            )
+            point_map = relandmarking.point_map
+            if relandmarking.accepted:  # the released matches no longer count as landmarks
+                landmarks = dataclasses.replace(result, matches=relandmarking.matches)
+    outcome = DenseMatch(point_map, relandmarking=relandmarking)
     with contextlib.suppress(ConfigError):  # the result keeps no sample distances: no check
-        _, reasons = dense_map_doubts(result, point_map)
-        if reasons:
-            warnings.warn(f"{pair_label(result)}: {'; '.join(reasons)}", DoubtfulMatchWarning,
-                          stacklevel=2)
-    return point_map
+        outcome.stray, outcome.reasons = dense_map_doubts(landmarks, point_map)
+    if warn and outcome.reasons:
+        warnings.warn(f"{pair_label(result)}: {'; '.join(outcome.reasons)}", DoubtfulMatchWarning,
+                      stacklevel=2)
+    return outcome
 
 
 def _dense_map(

@@ -121,9 +121,15 @@ class MatcherConfig:
     other proportions), ``dense_descriptor_weight`` (with
     ``features="learned"``: the weight of the learned per-vertex features in the dense
     step's final search, :func:`~unispec_torch.dense.dense_correspondence`; None = spectral
-    only), ``prepare_dense`` (compute the ``dense_eigenpairs`` basis in stage 1, inside the
-    ``prepare_workers`` processes, instead of on demand in the dense step: the CLI's
-    ``match --dense``; the same basis either way).
+    only), ``dense_reversed_below`` (samples around which the dense map keeps fewer than this
+    share of the faces' orientation lose their matches and the dense map is computed again,
+    kept when more than ``dense_reversed_share`` of them moved farther than
+    ``dense_reversed_moved`` target sample spacings and the map keeps the samples' distances
+    better;
+    :func:`~unispec_torch.dense.reversed_regions.relandmark_reversed`, neighbourhoods of
+    ``dense_reversed_radius`` sample spacings; None = never), ``prepare_dense`` (compute the
+    ``dense_eigenpairs`` basis in stage 1, inside the ``prepare_workers`` processes, instead
+    of on demand in the dense step: the CLI's ``match --dense``; the same basis either way).
 
     Execution: ``device``, ``dtype`` (``"float64"`` or ``"float32"``), ``num_threads``
     (torch intra-op threads; None = leave as is), ``prepare_workers`` (2: the two meshes of a
@@ -199,6 +205,10 @@ class MatcherConfig:
     dense_auto_above: float = 0.8
     dense_fallback_eigenpairs: int | None = 100
     dense_descriptor_weight: float | None = 2.0
+    dense_reversed_below: float | None = 0.6
+    dense_reversed_radius: float = 1.5
+    dense_reversed_moved: float = 3.0
+    dense_reversed_share: float = 0.05
     prepare_dense: bool = False
     device: str = "cpu"
     dtype: str = "float64"
@@ -236,6 +246,8 @@ class MatcherConfig:
             "relaxed_grow_tolerance",
             "dense_auto_above",
             "relaxed_distortion_ratio",
+            "dense_reversed_radius",
+            "dense_reversed_moved",
         ):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
@@ -268,9 +280,12 @@ class MatcherConfig:
             "second_opinion_margin",
             "second_opinion_orientation",
             "relaxed_anchors_below",
+            "dense_reversed_below",
+            "dense_reversed_share",
         ):
             value = getattr(self, name)
-            optional = name == "relaxed_anchors_below"  # None: never retry
+            # None: never retry / never release reversed landmarks
+            optional = name in ("relaxed_anchors_below", "dense_reversed_below")
             if value is None and optional:
                 continue
             if isinstance(value, bool) or not (
@@ -309,6 +324,7 @@ PRESETS: dict[str, dict] = {
         anchor_polish_rounds=0,
         relaxed_anchors_below=None,
         dense_bijective=True,
+        dense_reversed_below=None,
     ),
     # chosen by measurement (docs/results.md, "Why the defaults"; notes/issue-4.md)
     "default": dict(),

@@ -1,0 +1,156 @@
+"""Tests of :mod:`unispec_torch.dense.reversed_regions` (reversed regions of a dense map)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from unispec_torch.dense import (
+    dense_match,
+    face_orientation,
+    landmark_distortion,
+    relandmark_reversed,
+    sample_orientation,
+)
+from unispec_torch.errors import ConfigError
+from unispec_torch.mesh import TriMesh
+from unispec_torch.mesh.synthetic import symmetry_map, synthetic_pair
+
+
+@pytest.fixture(scope="module")
+def matched():
+    """The synthetic pair (identity ground truth), its match and a map with one leg mirrored."""
+    from unispec_torch.matching import ShapeMatcher
+
+    source, target = synthetic_pair(0, resolution=1)
+    result = ShapeMatcher(num_samples=60).match(source, target)
+    vertices = source.vertices
+    # the legs' lower ends on one side (y > 0): mapped onto the other side's legs
+    leg = (vertices[:, 1] > 0) & (vertices[:, 2] < np.percentile(vertices[:, 2], 15))
+    mirrored = np.arange(source.num_vertices)
+    mirrored[leg] = symmetry_map(resolution=1)[leg]
+    return result, leg, mirrored
+
+
+def test_face_orientation_reads_a_mirrored_leg_as_reversed(matched):
+    result, leg, mirrored = matched
+    source, target = result.source_mesh, result.target_mesh
+    identity = np.arange(source.num_vertices)
+    assert (face_orientation(source, target, identity) == 1).all()
+    signs = face_orientation(source, target, mirrored)
+    assert signs.dtype == np.int8 and signs.shape == (len(source.faces),)
+    inside, touching = leg[source.faces].all(1), leg[source.faces].any(1)
+    assert (signs[inside] == -1).all() and (signs[~touching] == 1).all()
+    # the target's winding convention does not matter (the sign follows the majority)
+    rewound = TriMesh(target.vertices, target.faces[:, ::-1].copy())
+    assert (face_orientation(source, rewound, mirrored) == signs).all()
+    # a face whose corners share an image has no orientation
+    collapsed = identity.copy()
+    a, b, _ = source.faces[0]
+    collapsed[b] = a
+    assert face_orientation(source, target, collapsed)[0] == 0
+    with pytest.raises(ConfigError, match="point_map"):
+        face_orientation(source, target, identity[:-1])
+    with pytest.raises(ConfigError, match="point_map"):
+        face_orientation(source, target, np.full(source.num_vertices, -1))
+
+
+def test_sample_orientation_is_low_only_around_the_mirrored_leg(matched):
+    result, leg, mirrored = matched
+    scores = sample_orientation(result, mirrored)
+    samples = np.asarray(result.source_samples)
+    assert scores.shape == (len(samples),) and ((scores >= 0) & (scores <= 1)).all()
+    on_leg = leg[samples]
+    assert on_leg.any() and scores[on_leg].max() < 0.5 < scores[~on_leg].min()
+    assert (sample_orientation(result, np.arange(len(leg))) == 1).all()
+
+
+def test_relandmark_keeps_the_recomputed_map_only_when_it_moved_the_released_samples(matched):
+    result, leg, mirrored = matched
+    identity = np.arange(len(leg))
+    calls = []
+
+    def right_map(of):  # the map without the released landmarks puts the leg back
+        calls.append(np.asarray(of.matches).copy())
+        return identity
+
+    done = relandmark_reversed(result, mirrored, right_map)
+    samples = np.asarray(result.source_samples)
+    # the leg's samples, and neighbours whose pooled neighbourhood reaches into it
+    assert done.released[leg[samples]].all() and done.released.sum() < len(samples) / 4
+    assert len(calls) == 1 and (calls[0][done.released] == -1).all()
+    kept = ~done.released
+    assert (calls[0][kept] == np.asarray(result.matches)[kept]).all()
+    assert done.accepted and done.share_moved > 0.1 and (done.point_map == identity).all()
+    assert (done.moved[done.released] > 3).any()
+    # the recomputed map is kept only where it is the more isometric of the two
+    assert landmark_distortion(result, identity, ~done.released) < landmark_distortion(
+        result, mirrored, ~done.released
+    )
+    elsewhere = mirrored.copy()  # the leg sent far away, onto one vertex of the other end
+    far_end = int(np.argmax(np.linalg.norm(result.target_mesh.vertices - result.target_mesh.
+                                           vertices[mirrored[leg][0]], axis=1)))
+    elsewhere[leg] = far_end
+    worse = relandmark_reversed(result, mirrored, lambda of: elsewhere)
+    assert worse.share_moved > 0.05 and not worse.accepted
+    assert (worse.point_map == mirrored).all()
+    # the same map again: the released matches were right, the first map stays
+    stays = relandmark_reversed(result, mirrored, lambda of: mirrored)
+    assert not stays.accepted and stays.point_map is not None
+    assert (stays.point_map == mirrored).all() and stays.share_moved == 0.0
+    # nothing reversed: nothing recomputed
+    none = relandmark_reversed(result, identity, lambda of: pytest.fail("recomputed"))
+    assert not none.released.any() and not none.accepted and np.isnan(none.moved).all()
+
+
+def test_dense_match_reports_what_it_measured_and_can_be_switched_off(matched):
+    import dataclasses
+
+    from unispec_torch.dense import dense_from_match
+
+    result, _, _ = matched
+    outcome = dense_match(result)
+    assert outcome.point_map.shape == (result.source_mesh.num_vertices,)
+    assert outcome.relandmarking is not None and outcome.relandmarked == 0
+    assert np.isfinite(outcome.stray) and outcome.reasons == []
+    assert (dense_from_match(result) == outcome.point_map).all()
+    off = dataclasses.replace(
+        result, config=dataclasses.replace(result.config, dense_reversed_below=None)
+    )
+    assert dense_match(off).relandmarking is None
+
+
+def test_config_checks_the_reversed_region_constants():
+    from unispec_torch.matching import MatcherConfig
+
+    assert MatcherConfig().dense_reversed_below == 0.6
+    assert MatcherConfig(dense_reversed_below=None).dense_reversed_below is None
+    with pytest.raises(ConfigError, match="dense_reversed_below"):
+        MatcherConfig(dense_reversed_below=1.5)
+    with pytest.raises(ConfigError, match="dense_reversed_share"):
+        MatcherConfig(dense_reversed_share=-0.1)
+    with pytest.raises(ConfigError, match="dense_reversed_moved"):
+        MatcherConfig(dense_reversed_moved=0.0)
+
+
+def test_a_real_mirrored_paw_reads_reversed(shared_data):
+    """TOSCA cat (identity ground truth, ``cat.sym``): the true map keeps the orientation of
+    almost every face; a paw sent to its mirror reverses it there."""
+    from unispec_torch.mesh import load_mesh
+    from unispec_torch.metrics.ground_truth import read_index_file
+
+    folder = shared_data / "tosca"
+    source, target = load_mesh(folder / "cat0.off"), load_mesh(folder / "cat1.off")
+    identity = np.arange(source.num_vertices)
+    kept = face_orientation(source, target, identity) == 1
+    assert kept.mean() > 0.99
+    mirror = read_index_file(folder / "cat.sym", base=1)
+    lowest = source.vertices[np.argmin(source.vertices[:, 2])]
+    size = np.ptp(source.vertices, axis=0).max()
+    paw = np.linalg.norm(source.vertices - lowest, axis=1) < 0.05 * size
+    mirrored = identity.copy()
+    mirrored[paw] = mirror[paw]
+    signs = face_orientation(source, target, mirrored)
+    inside = paw[source.faces].all(1)
+    assert inside.sum() > 100 and (signs[inside] == -1).mean() > 0.95
+    assert (signs[~paw[source.faces].any(1)] == 1).mean() > 0.99
