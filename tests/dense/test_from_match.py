@@ -66,7 +66,8 @@ def test_auto_bijective_takes_the_one_way_map_when_the_two_way_map_strays(monkey
     from unispec_torch.matching import ShapeMatcher
 
     source, target = synthetic_pair(0, resolution=1)
-    result = ShapeMatcher(num_samples=60).match(source, target)
+    # no relandmarking: its second dense map would call the check again
+    result = ShapeMatcher(num_samples=60, dense_reversed_below=None).match(source, target)
     one_way = from_match.dense_from_match(result, bijective=False, final_size=40)
     calls = []
 
@@ -88,9 +89,9 @@ def test_a_straying_map_on_the_finer_basis_is_chosen_on_the_fallback_basis(monke
     from unispec_torch.matching import ShapeMatcher
 
     source, target = synthetic_pair(0, resolution=1)
-    result = ShapeMatcher(num_samples=60, dense_eigenpairs=60, dense_fallback_eigenpairs=30).match(
-        source, target
-    )
+    result = ShapeMatcher(
+        num_samples=60, dense_eigenpairs=60, dense_fallback_eigenpairs=30, dense_reversed_below=None
+    ).match(source, target)
     coarser = from_match.dense_from_match(result, eigenpairs=30, bijective=True)
     one_way = from_match.dense_from_match(result, bijective=False)
     calls = []
@@ -116,9 +117,9 @@ def test_the_fallback_also_lowers_an_explicit_final_size(monkeypatch):
     from unispec_torch.matching import ShapeMatcher
 
     source, target = synthetic_pair(0, resolution=1)
-    result = ShapeMatcher(num_samples=60, dense_eigenpairs=60, dense_fallback_eigenpairs=30).match(
-        source, target
-    )
+    result = ShapeMatcher(
+        num_samples=60, dense_eigenpairs=60, dense_fallback_eigenpairs=30, dense_reversed_below=None
+    ).match(source, target)
     coarser = from_match.dense_from_match(result, eigenpairs=30, bijective=True)
     calls = []
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -104,8 +106,6 @@ def test_relandmark_keeps_the_recomputed_map_only_when_it_moved_the_released_sam
 
 
 def test_dense_match_reports_what_it_measured_and_can_be_switched_off(matched):
-    import dataclasses
-
     from unispec_torch.dense import dense_from_match
 
     result, _, _ = matched
@@ -118,6 +118,30 @@ def test_dense_match_reports_what_it_measured_and_can_be_switched_off(matched):
         result, config=dataclasses.replace(result.config, dense_reversed_below=None)
     )
     assert dense_match(off).relandmarking is None
+    assert dense_match(dataclasses.replace(result, config=None)).relandmarking is None
+
+
+def test_dense_match_measures_the_stray_against_the_landmarks_it_kept(matched, monkeypatch):
+    """When the recomputed map is kept, the released matches no longer count: the stray and
+    the count of released samples come from the kept map and the reduced matches."""
+    import unispec_torch.dense.from_match as from_match
+    from unispec_torch.dense import coarse_disagreement
+
+    result, leg, mirrored = matched
+    seen = {}
+
+    def recomputed_is_kept(res, point_map, dense_map, **options):
+        done = relandmark_reversed(res, mirrored, lambda of: np.arange(len(leg)), **options)
+        seen["done"] = done
+        return done
+
+    monkeypatch.setattr(from_match, "relandmark_reversed", recomputed_is_kept)
+    outcome = dense_match(result)
+    done = seen["done"]
+    assert done.accepted and outcome.relandmarked == done.num_released > 0
+    assert (outcome.point_map == np.arange(len(leg))).all()
+    reduced = dataclasses.replace(result, matches=done.matches)
+    assert outcome.stray == pytest.approx(coarse_disagreement(reduced, outcome.point_map))
 
 
 def test_config_checks_the_reversed_region_constants():

@@ -33,8 +33,10 @@ class DenseMatch:
         reasons: why to doubt the map (:func:`dense_map_doubts`); empty when nothing is
             doubted.
         relandmarking: :class:`~unispec_torch.dense.reversed_regions.Relandmarking`, or None
-            when the config's ``dense_reversed_below`` is None or the result keeps no sample
-            distances.
+            when the config's ``dense_reversed_below`` is None (or there is no config) or the
+            result keeps no sample distances. The result is copied with
+            :func:`dataclasses.replace` for the recomputation (a
+            :class:`~unispec_torch.matching.MatchResult`, or another dataclass like it).
     """
 
     point_map: np.ndarray
@@ -92,9 +94,11 @@ def dense_from_match(
         >>> dense_from_match(result).shape == (result.source_mesh.num_vertices,)
         True
     """
-    return dense_match(
-        result, dtype=dtype, device=device, eigenpairs=eigenpairs, warn=True, **options
-    ).point_map
+    outcome = dense_match(result, dtype=dtype, device=device, eigenpairs=eigenpairs, **options)
+    if outcome.reasons:  # warned here, so that the warning points at the caller's line
+        warnings.warn(f"{pair_label(result)}: {'; '.join(outcome.reasons)}", DoubtfulMatchWarning,
+                      stacklevel=2)
+    return outcome.point_map
 
 
 def dense_match(
@@ -126,20 +130,21 @@ def dense_match(
     config = getattr(result, "config", None)
     below = getattr(config, "dense_reversed_below", None)
     relandmarking, landmarks = None, result
-    if below is not None:
-        with contextlib.suppress(ConfigError):  # no sample distances kept: nothing to measure
-            relandmarking = relandmark_reversed(
-                result,
-                point_map,
-                compute,
-                below=below,
-                radius=config.dense_reversed_radius,
-                moved=config.dense_reversed_moved,
-                share=config.dense_reversed_share,
-            )
-            point_map = relandmarking.point_map
-            if relandmarking.accepted:  # the released matches no longer count as landmarks
-                landmarks = dataclasses.replace(result, matches=relandmarking.matches)
+    kept = [getattr(getattr(result, side, None), "sample_distances", None)
+            for side in ("source", "target")]
+    if below is not None and all(rows is not None for rows in kept):
+        relandmarking = relandmark_reversed(
+            result,
+            point_map,
+            compute,
+            below=below,
+            radius=config.dense_reversed_radius,
+            moved=config.dense_reversed_moved,
+            share=config.dense_reversed_share,
+        )
+        point_map = relandmarking.point_map
+        if relandmarking.accepted:  # the released matches no longer count as landmarks
+            landmarks = dataclasses.replace(result, matches=relandmarking.matches)
     outcome = DenseMatch(point_map, relandmarking=relandmarking)
     with contextlib.suppress(ConfigError):  # the result keeps no sample distances: no check
         outcome.stray, outcome.reasons = dense_map_doubts(landmarks, point_map)

@@ -31,8 +31,8 @@ class Relandmarking:
 
     Attributes:
         scores: float64 ``[n]``: share of orientation-keeping faces around each source sample.
-        released: bool ``[n]``: samples whose matches were released (score below the
-            threshold).
+        released: bool ``[n]``: samples whose matches were released (matched, score below
+            the threshold; none when nothing was recomputed because too many read reversed).
         moved: float64 ``[n]``: how far the recomputed map put each sample from the first map's
             image, in target sample spacings (NaN where nothing was recomputed).
         share_moved: share of the released samples moved farther than the threshold.
@@ -63,7 +63,10 @@ def face_orientation(source_mesh, target_mesh, point_map) -> np.ndarray:
     ``sign(((p_b - p_a) x (p_c - p_a)) . (n_a + n_b + n_c))`` with ``p`` the target positions
     of the face's images and ``n`` the target's area-weighted vertex normals: ``+1`` kept,
     ``-1`` reversed, ``0`` where two corners share an image. The sign is relative to the
-    majority of the faces (meshes wound with opposite outward senses read the same).
+    majority of the faces (meshes wound with opposite outward senses read the same), so a map
+    mirrored over most of the body reads its right part as the reversed one: telling a whole
+    map from its mirror twin is the anchors' job (:mod:`~unispec_torch.matching.families`),
+    this finds the parts that disagree with the rest.
 
     Args:
         source_mesh, target_mesh: :class:`~unispec_torch.mesh.TriMesh`.
@@ -150,7 +153,8 @@ def relandmark_reversed(
     (``-1``), ``dense_map(result_without_them)`` computes the dense map again, and it is kept
     when more than ``share`` of the released samples land farther than ``moved`` target
     sample spacings from their first images (geodesically, on the target's sample distance
-    rows) *and* it keeps the distances from every sample to the kept ones better
+    rows) *and* it keeps the distances from every sample to the samples not released (matched
+    or not: the distortion is the dense map's at the samples) better
     (:func:`landmark_distortion`): a map that moved the released samples to places no more
     isometric is no repair (TOSCA_r cat1 -> cat6: 4.51 -> 6.77 x100, distortion 0.042 ->
     0.049). Nothing is recomputed when no sample, or more than ``most`` of them, is reversed
@@ -176,7 +180,8 @@ def relandmark_reversed(
     left[released] = -1
     nan = np.full(len(scores), np.nan)
     if not released.any() or released.sum() > most * len(scores) or not (left >= 0).any():
-        return Relandmarking(scores, released, nan, 0.0, False, point_map, matches.copy())
+        nothing = np.zeros_like(released)  # nothing released, nothing recomputed
+        return Relandmarking(scores, nothing, nan, 0.0, False, point_map, matches.copy())
     again = np.asarray(dense_map(dataclasses.replace(result, matches=left)), dtype=np.int64)
     samples = np.asarray(result.source_samples, dtype=np.int64)
     rows = np.asarray(target.sample_distances)
@@ -211,6 +216,6 @@ def landmark_distortion(result, point_map, kept) -> float:
     images = np.asarray(point_map, dtype=np.int64)[np.asarray(result.source_samples)]
     rows = np.asarray(target.sample_distances)
     nearest = np.argmin(rows[:, images], axis=0)
-    on_target = rows[nearest][:, images[kept]] / target.d_max
+    on_target = rows[np.ix_(nearest, images[kept])] / target.d_max
     on_source = np.asarray(source.pairwise)[:, kept] / source.d_max
     return float(np.abs(on_source - on_target).mean())
