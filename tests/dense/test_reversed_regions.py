@@ -141,7 +141,10 @@ def test_dense_match_measures_the_stray_against_the_landmarks_it_kept(matched, m
     assert done.accepted and outcome.relandmarked == done.num_released > 0
     assert (outcome.point_map == np.arange(len(leg))).all()
     reduced = dataclasses.replace(result, matches=done.matches)
-    assert outcome.stray == pytest.approx(coarse_disagreement(reduced, outcome.point_map))
+    cells = np.argmin(result.source.sample_distances, axis=0)
+    outside = ~done.released[cells]
+    assert outside.any() and not outside.all()
+    assert outcome.stray == pytest.approx(coarse_disagreement(reduced, outcome.point_map, outside))
 
 
 def test_config_checks_the_reversed_region_constants():

@@ -29,7 +29,8 @@ class DenseMatch:
         point_map: int64 ``[N_s]`` target vertex per source vertex.
         stray: how far ``point_map`` strays from the sample-level map, in target sample
             spacings (:func:`coarse_disagreement`, against the landmarks it was computed
-            from; NaN when the result keeps no sample distances).
+            from, outside the cells of released matches; NaN when the result keeps no sample
+            distances).
         reasons: why to doubt the map (:func:`dense_map_doubts`); empty when nothing is
             doubted.
         relandmarking: :class:`~unispec_torch.dense.reversed_regions.Relandmarking`, or None
@@ -129,7 +130,7 @@ def dense_match(
     point_map = compute(result)
     config = getattr(result, "config", None)
     below = getattr(config, "dense_reversed_below", None)
-    relandmarking, landmarks = None, result
+    relandmarking, landmarks, compared = None, result, None
     kept = [getattr(getattr(result, side, None), "sample_distances", None)
             for side in ("source", "target")]
     if below is not None and all(rows is not None for rows in kept):
@@ -145,9 +146,11 @@ def dense_match(
         point_map = relandmarking.point_map
         if relandmarking.accepted:  # the released matches no longer count as landmarks
             landmarks = dataclasses.replace(result, matches=relandmarking.matches)
+            cells = np.argmin(np.asarray(result.source.sample_distances), axis=0)
+            compared = ~relandmarking.released[cells]
     outcome = DenseMatch(point_map, relandmarking=relandmarking)
     with contextlib.suppress(ConfigError):  # the result keeps no sample distances: no check
-        outcome.stray, outcome.reasons = dense_map_doubts(landmarks, point_map)
+        outcome.stray, outcome.reasons = dense_map_doubts(landmarks, point_map, compared)
     if warn and outcome.reasons:
         warnings.warn(f"{pair_label(result)}: {'; '.join(outcome.reasons)}", DoubtfulMatchWarning,
                       stacklevel=2)
@@ -264,7 +267,7 @@ def coarse_from_match(result) -> np.ndarray:
     return matches[nearest]
 
 
-def coarse_disagreement(result, point_map) -> float:
+def coarse_disagreement(result, point_map, where=None) -> float:
     """How far a vertex map strays from the sample-level map, in target sample spacings.
 
     ``mean_v d_T(point_map[v], c(v)) / (spacing_T d_max_T)`` with ``c`` the
@@ -275,7 +278,9 @@ def coarse_disagreement(result, point_map) -> float:
     Args:
         result: a :class:`~unispec_torch.matching.MatchResult` (with ``source`` and
             ``target`` prepared shapes). point_map: int ``[N_s]`` target vertex per source
-            vertex.
+            vertex. where: optional bool ``[N_s]``: the vertices to average over (default
+            all; the dense stage leaves out the cells of released matches, where there is no
+            sample-level map to compare with).
 
     Returns:
         python float (>= 0).
@@ -294,10 +299,12 @@ def coarse_disagreement(result, point_map) -> float:
     images, inverse = np.unique(coarse, return_inverse=True)
     nearest = np.argmin(np.asarray(target.sample_distances)[:, images], axis=0)
     distances = np.asarray(target.sample_distances)[nearest[inverse], point_map]
+    if where is not None:
+        distances = distances[np.asarray(where, dtype=bool)]
     return float(distances.mean() / (target.spacing * target.d_max))
 
 
-def dense_map_doubts(result, point_map) -> tuple[float, list[str]]:
+def dense_map_doubts(result, point_map, where=None) -> tuple[float, list[str]]:
     """Why to doubt a dense map, without ground truth: ``(stray, reasons)``.
 
     ``stray`` is :func:`coarse_disagreement` (target sample spacings between the dense map
@@ -308,7 +315,8 @@ def dense_map_doubts(result, point_map) -> tuple[float, list[str]]:
     "Non-isometric pairs"). :func:`coarse_from_match` is the map to compare with.
 
     Args:
-        result: a :class:`~unispec_torch.matching.MatchResult`; point_map: int ``[N_s]``.
+        result: a :class:`~unispec_torch.matching.MatchResult`; point_map: int ``[N_s]``;
+        where: optional bool ``[N_s]`` (:func:`coarse_disagreement`).
 
     Returns:
         ``(stray: float, reasons: list[str])``; ``reasons`` empty when nothing is doubted.
@@ -325,7 +333,7 @@ def dense_map_doubts(result, point_map) -> tuple[float, list[str]]:
         >>> stray < 1.0 and reasons == []
         True
     """
-    stray = coarse_disagreement(result, point_map)
+    stray = coarse_disagreement(result, point_map, where)
     threshold = getattr(getattr(result, "config", None), "doubt_dense_stray", None)
     reasons = []
     if threshold is not None and stray > threshold:
