@@ -71,7 +71,7 @@ def test_auto_bijective_takes_the_one_way_map_when_the_two_way_map_strays(monkey
     one_way = from_match.dense_from_match(result, bijective=False, final_size=40)
     calls = []
 
-    def strays(result, point_map):  # the two-way map (asked first) strays far
+    def strays(result, point_map, where=None):  # the two-way map (asked first) strays far
         calls.append(point_map)
         return 10.0 if len(calls) == 1 else 1.0
 
@@ -96,7 +96,7 @@ def test_a_straying_map_on_the_finer_basis_is_chosen_on_the_fallback_basis(monke
     one_way = from_match.dense_from_match(result, bijective=False)
     calls = []
 
-    def strays_once(result, point_map):  # the 60-eigenpair two-way map strays, nothing else
+    def strays_once(result, point_map, where=None):  # the 60-eigenpair two-way map strays
         calls.append(point_map)
         return 10.0 if len(calls) == 1 else 0.0
 
@@ -123,7 +123,7 @@ def test_the_fallback_also_lowers_an_explicit_final_size(monkeypatch):
     coarser = from_match.dense_from_match(result, eigenpairs=30, bijective=True)
     calls = []
 
-    def strays_once(result, point_map):
+    def strays_once(result, point_map, where=None):
         calls.append(point_map)
         return 10.0 if len(calls) == 1 else 0.0
 

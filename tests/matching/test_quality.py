@@ -158,7 +158,9 @@ def test_learned_features_join_the_dense_search(monkeypatch):
         return real(*args, **kwargs)
 
     monkeypatch.setattr(from_match, "dense_correspondence", spy)
-    result.config = replace(result.config, dense_descriptor_weight=3.0, dense_bijective=True)
+    # one dense map per call: no second one for reversed regions
+    result.config = replace(result.config, dense_descriptor_weight=3.0, dense_bijective=True,
+                            dense_reversed_below=None)
     dense_from_match(result)
     dense_from_match(result, descriptor_weight=0.5)
     assert [w for _, w in seen] == [3.0, 0.5]
