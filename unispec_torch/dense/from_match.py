@@ -17,7 +17,11 @@ from unispec_torch.dense._checks import (
 )
 from unispec_torch.dense.bases import pair_bases
 from unispec_torch.dense.correspondence import dense_correspondence
-from unispec_torch.dense.reversed_regions import Relandmarking, relandmark_reversed
+from unispec_torch.dense.reversed_regions import (
+    Relandmarking,
+    nearest_sample_rows,
+    relandmark_reversed,
+)
 from unispec_torch.errors import ConfigError, DoubtfulMatchWarning
 
 
@@ -131,9 +135,9 @@ def dense_match(
     config = getattr(result, "config", None)
     below = getattr(config, "dense_reversed_below", None)
     relandmarking, landmarks, compared = None, result, None
-    kept = [getattr(getattr(result, side, None), "sample_distances", None)
-            for side in ("source", "target")]
-    if below is not None and all(rows is not None for rows in kept):
+    distances = [getattr(getattr(result, side, None), "sample_distances", None)
+                 for side in ("source", "target")]
+    if below is not None and all(rows is not None for rows in distances):
         relandmarking = relandmark_reversed(
             result,
             point_map,
@@ -296,9 +300,7 @@ def coarse_disagreement(result, point_map, where=None) -> float:
             f"vertices, got shape {point_map.shape}"
             + (" with -1 entries" if point_map.shape == coarse.shape else "")
         )
-    images, inverse = np.unique(coarse, return_inverse=True)
-    nearest = np.argmin(np.asarray(target.sample_distances)[:, images], axis=0)
-    distances = np.asarray(target.sample_distances)[nearest[inverse], point_map]
+    distances = np.asarray(target.sample_distances)[nearest_sample_rows(target, coarse), point_map]
     if where is not None:
         distances = distances[np.asarray(where, dtype=bool)]
     return float(distances.mean() / (target.spacing * target.d_max))

@@ -184,9 +184,10 @@ def relandmark_reversed(
         return Relandmarking(scores, nothing, nan, 0.0, False, point_map, matches.copy())
     again = np.asarray(dense_map(dataclasses.replace(result, matches=left)), dtype=np.int64)
     samples = np.asarray(result.source_samples, dtype=np.int64)
-    rows = np.asarray(target.sample_distances)
-    nearest = np.argmin(rows[:, point_map[samples]], axis=0)
-    distance = rows[nearest, again[samples]] / (target.spacing * target.d_max)
+    nearest = nearest_sample_rows(target, point_map[samples])
+    distance = np.asarray(target.sample_distances)[nearest, again[samples]] / (
+        target.spacing * target.d_max
+    )
     far = float((distance[released] > moved).mean())
     kept = ~released
     accepted = far > share and landmark_distortion(result, again, kept) < landmark_distortion(
@@ -214,8 +215,25 @@ def landmark_distortion(result, point_map, kept) -> float:
     """
     source, target = result.source, result.target
     images = np.asarray(point_map, dtype=np.int64)[np.asarray(result.source_samples)]
-    rows = np.asarray(target.sample_distances)
-    nearest = np.argmin(rows[:, images], axis=0)
-    on_target = rows[np.ix_(nearest, images[kept])] / target.d_max
+    nearest = nearest_sample_rows(target, images)
+    on_target = np.asarray(target.sample_distances)[np.ix_(nearest, images[kept])] / target.d_max
     on_source = np.asarray(source.pairwise)[:, kept] / source.d_max
     return float(np.abs(on_source - on_target).mean())
+
+
+def nearest_sample_rows(shape, vertices) -> np.ndarray:
+    """The sample geodesically nearest each vertex, as a row of ``shape.sample_distances``.
+
+    Distances from a vertex ``v`` are then read as ``sample_distances[row[v]]``: no new
+    geodesic solve, about half a sample spacing of error. Each distinct vertex is looked up
+    once.
+
+    Args:
+        shape: a :class:`~unispec_torch.matching.stages.PreparedShape` (``sample_distances``
+            ``[n, N]``). vertices: int ``[V]``.
+
+    Returns:
+        int64 ``[V]`` row indices in ``[0, n)``.
+    """
+    distinct, inverse = np.unique(np.asarray(vertices, dtype=np.int64), return_inverse=True)
+    return np.argmin(np.asarray(shape.sample_distances)[:, distinct], axis=0)[inverse]
