@@ -105,6 +105,61 @@ def test_relandmark_keeps_the_recomputed_map_only_when_it_moved_the_released_sam
     assert not none.released.any() and not none.accepted and np.isnan(none.moved).all()
 
 
+def test_the_screen_decides_whether_the_full_recomputation_runs(matched):
+    result, leg, mirrored = matched
+    identity = np.arange(len(leg))
+    # the cheap map leaves the released samples where they were: no full recomputation
+    out = relandmark_reversed(result, mirrored, lambda of: pytest.fail("recomputed"),
+                              screen=lambda of: mirrored)
+    assert out.screened_out and not out.accepted and out.released.any()
+    assert out.share_moved == 0.0 and (out.point_map == mirrored).all()
+    # the cheap map moves them: the full one is made, and the usual rule keeps it
+    full = []
+    out = relandmark_reversed(result, mirrored, lambda of: full.append(1) or identity,
+                              screen=lambda of: identity)
+    assert full == [1] and not out.screened_out and out.accepted
+    assert (out.point_map == identity).all()
+    # the full map has the last word: the screen moved them, the full map did not
+    out = relandmark_reversed(result, mirrored, lambda of: mirrored, screen=lambda of: identity)
+    assert not out.screened_out and not out.accepted and out.share_moved == 0.0
+
+
+def test_dense_match_screens_on_the_cheaper_basis(matched, monkeypatch):
+    import unispec_torch.dense.from_match as from_match
+    from unispec_torch.matching import MatcherConfig
+
+    result, _, _ = matched
+    sizes, screens = [], []
+    real_map, real_relandmark = from_match._dense_map, from_match.relandmark_reversed
+
+    def spy_map(of, **options):
+        sizes.append((options.get("final_size"), options.get("num_subset")))
+        return real_map(of, **options)
+
+    def spy_relandmark(*args, screen=None, **options):
+        screens.append(screen)
+        return real_relandmark(*args, screen=screen, **options)
+
+    monkeypatch.setattr(from_match, "_dense_map", spy_map)
+    monkeypatch.setattr(from_match, "relandmark_reversed", spy_relandmark)
+    config = dataclasses.replace(result.config, dense_eigenpairs=40,
+                                 dense_reversed_screen_eigenpairs=20,
+                                 dense_reversed_screen_subset=300)
+    dense_match(dataclasses.replace(result, config=config))
+    assert sizes[0] == (None, None) and screens[-1] is not None  # the first map: in full
+    sizes.clear()
+    cheap = screens[-1](result)
+    assert sizes[0] == (20, 300) and cheap.shape == (result.source_mesh.num_vertices,)
+    # a screen no cheaper than the full basis is not made
+    same = dataclasses.replace(config, dense_reversed_screen_eigenpairs=40)
+    dense_match(dataclasses.replace(result, config=same))
+    assert screens[-1] is None
+    with pytest.raises(ConfigError, match="dense_reversed_screen_subset"):
+        MatcherConfig(dense_reversed_screen_subset=0)
+    with pytest.raises(ConfigError, match="dense_reversed_screen_eigenpairs"):
+        MatcherConfig(dense_reversed_screen_eigenpairs=0)
+
+
 def test_dense_match_reports_what_it_measured_and_can_be_switched_off(matched):
     from unispec_torch.dense import dense_from_match
 

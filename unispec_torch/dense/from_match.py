@@ -138,6 +138,17 @@ def dense_match(
     distances = [getattr(getattr(result, side, None), "sample_distances", None)
                  for side in ("source", "target")]
     if below is not None and all(rows is not None for rows in distances):
+        screen = None
+        screen_size = getattr(config, "dense_reversed_screen_eigenpairs", None)
+        full_size = (options.get("final_size") or eigenpairs
+                     or getattr(config, "dense_eigenpairs", None))
+        if screen_size is not None and (full_size is None or screen_size < full_size):
+            def screen(of):
+                return _dense_map(
+                    of, dtype=dtype, device=device,
+                    **{**options, "eigenpairs": screen_size, "final_size": screen_size,
+                       "num_subset": getattr(config, "dense_reversed_screen_subset", 1000)},
+                )
         relandmarking = relandmark_reversed(
             result,
             point_map,
@@ -146,6 +157,7 @@ def dense_match(
             radius=config.dense_reversed_radius,
             moved=config.dense_reversed_moved,
             share=config.dense_reversed_share,
+            screen=screen,
         )
         point_map = relandmarking.point_map
         if relandmarking.accepted:  # the released matches no longer count as landmarks

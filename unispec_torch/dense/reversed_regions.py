@@ -36,6 +36,8 @@ class Relandmarking:
         moved: float64 ``[n]``: how far the recomputed map put each sample from the first map's
             image, in target sample spacings (NaN where nothing was recomputed).
         share_moved: share of the released samples moved farther than the threshold.
+        screened_out: the cheap recomputation (``screen``) moved too few of them, so the full
+            one was not made (``moved`` and ``share_moved`` are then the screen's).
         accepted: whether the recomputed map was kept (it moved them, and it is more
             isometric to the kept samples).
         point_map: int64 ``[N_s]``: the map kept (the first one unless accepted).
@@ -50,6 +52,7 @@ class Relandmarking:
     accepted: bool
     point_map: np.ndarray
     matches: np.ndarray
+    screened_out: bool = False
 
     @property
     def num_released(self) -> int:
@@ -146,6 +149,7 @@ def relandmark_reversed(
     moved: float = 3.0,
     share: float = 0.05,
     most: float = 0.5,
+    screen=None,
 ) -> Relandmarking:
     """Release the matches of reversed neighbourhoods and keep the new map if it moved them.
 
@@ -160,11 +164,17 @@ def relandmark_reversed(
     0.049). Nothing is recomputed when no sample, or more than ``most`` of them, is reversed
     (then the map is not locally wrong but wrong as a whole, which this cannot repair).
 
+    ``screen`` (optional callable like ``dense_map``, on a cheaper basis): the recomputation is
+    first made with it, and the full one only when the screen moved more than half of
+    ``share`` of the released samples; most maps move none, and the full recomputation costs
+    about ten times the screen's (docs/results.md, "Reversed regions": on 14 TOSCA_r pairs the
+    screen on 100 eigenpairs and 1000 ZoomOut vertices moved the same share as the full one).
+
     Args:
         result: a :class:`~unispec_torch.matching.MatchResult` (``source`` and ``target``
             kept). point_map: int ``[N_s]``: the dense map of ``result``.
         dense_map: callable ``MatchResult -> int [N_s]`` (the same dense step).
-        below, radius, moved, share, most: see above.
+        below, radius, moved, share, most, screen: see above.
 
     Returns:
         :class:`Relandmarking` (``point_map`` is the map to use).
@@ -182,13 +192,24 @@ def relandmark_reversed(
     if not released.any() or released.sum() > most * len(scores) or not (left >= 0).any():
         nothing = np.zeros_like(released)  # nothing released, nothing recomputed
         return Relandmarking(scores, nothing, nan, 0.0, False, point_map, matches.copy())
-    again = np.asarray(dense_map(dataclasses.replace(result, matches=left)), dtype=np.int64)
+    released_result = dataclasses.replace(result, matches=left)
     samples = np.asarray(result.source_samples, dtype=np.int64)
     nearest = nearest_sample_rows(target, point_map[samples])
-    distance = np.asarray(target.sample_distances)[nearest, again[samples]] / (
-        target.spacing * target.d_max
-    )
-    far = float((distance[released] > moved).mean())
+
+    def moves(again):
+        distance = np.asarray(target.sample_distances)[nearest, again[samples]] / (
+            target.spacing * target.d_max
+        )
+        return distance, float((distance[released] > moved).mean())
+
+    if screen is not None:
+        distance, far = moves(np.asarray(screen(released_result), dtype=np.int64))
+        if far <= share / 2:
+            return Relandmarking(
+                scores, released, distance, far, False, point_map, left, screened_out=True
+            )
+    again = np.asarray(dense_map(released_result), dtype=np.int64)
+    distance, far = moves(again)
     kept = ~released
     accepted = far > share and landmark_distortion(result, again, kept) < landmark_distortion(
         result, point_map, kept

@@ -127,7 +127,10 @@ class MatcherConfig:
     ``dense_reversed_moved`` target sample spacings and the map keeps the samples' distances
     better;
     :func:`~unispec_torch.dense.reversed_regions.relandmark_reversed`, neighbourhoods of
-    ``dense_reversed_radius`` sample spacings; None = never), ``prepare_dense`` (compute the
+    ``dense_reversed_radius`` sample spacings; None = never), ``dense_reversed_screen_eigenpairs``
+    and ``dense_reversed_screen_subset`` (the recomputation is first made on this cheaper basis
+    and ZoomOut subset, and made in full only when the released samples move there; None = no
+    screen), ``prepare_dense`` (compute the
     ``dense_eigenpairs`` basis in stage 1, inside the ``prepare_workers`` processes, instead
     of on demand in the dense step: the CLI's ``match --dense``; the same basis either way).
 
@@ -209,6 +212,8 @@ class MatcherConfig:
     dense_reversed_radius: float = 1.5
     dense_reversed_moved: float = 3.0
     dense_reversed_share: float = 0.05
+    dense_reversed_screen_eigenpairs: int | None = 100
+    dense_reversed_screen_subset: int = 1000
     prepare_dense: bool = False
     device: str = "cpu"
     dtype: str = "float64"
@@ -293,7 +298,9 @@ class MatcherConfig:
             ):
                 what = "None or a number" if optional else "a number"
                 raise ConfigError(f"{name} must be {what} in [0, 1], got {value!r}")
-        for name in ("dense_eigenpairs", "dense_fallback_eigenpairs"):
+        check_positive_int(self.dense_reversed_screen_subset, "dense_reversed_screen_subset")
+        for name in ("dense_eigenpairs", "dense_fallback_eigenpairs",
+                     "dense_reversed_screen_eigenpairs"):
             if getattr(self, name) is not None:
                 check_positive_int(getattr(self, name), name)
         check_choice(self.dense_bijective, "dense_bijective", (True, False, "auto"))
