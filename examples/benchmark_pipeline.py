@@ -13,7 +13,9 @@ batched heat fields), ``parallel`` (``prepare_workers=2``: the two meshes prepar
 processes at once; the floor stays serial), ``fast`` (both), ``before`` (the dense step's
 ZoomOut ``step=2``: the dense path before the speed work of docs/results.md, "Speed"),
 ``dense100`` (the dense step on 100 eigenpairs, the default before the tenth session),
-``subset4000`` (ZoomOut on 4000-vertex subsets, the default before the eleventh) and ``cli``
+``subset4000`` (ZoomOut on 4000-vertex subsets, the default before the eleventh), ``noscreen``
+(the reversed-region recomputation made in full, without the cheap screen of the fourteenth
+session) and ``cli``
 (what ``match --dense`` runs: ``prepare_workers=2`` and ``prepare_dense``, the dense basis
 solved in the two workers).
 
@@ -89,6 +91,7 @@ def _run_case(case: str, variant: str) -> dict:
         "dense100": {"dense_eigenpairs": 100},
         "cli": {"prepare_workers": 2, "prepare_dense": dense},
         "subset4000": {},
+        "noscreen": {"dense_reversed_screen_eigenpairs": None},
     }[variant]
     # the dense step's options of the variants that time an earlier dense step
     dense_options = {"before": {"step": 2}, "subset4000": {"num_subset": 4000}}.get(variant, {})
@@ -114,7 +117,8 @@ def _parse() -> argparse.Namespace:
         "--variants",
         nargs="+",
         default=["now"],
-        choices=["now", "batched", "parallel", "fast", "before", "dense100", "cli", "subset4000"],
+        choices=["now", "batched", "parallel", "fast", "before", "dense100", "cli", "subset4000",
+                 "noscreen"],
     )
     parser.add_argument("--repeats", type=int, default=3, help="runs per case and variant")
     parser.add_argument("--threads", type=int, default=1, help="torch and BLAS threads")

@@ -87,3 +87,28 @@ def test_compare_dense_options_scores_each_option_set_and_resumes(tmp_path):
     again = subprocess.run(command, capture_output=True, text=True, timeout=300, env=env,
                            check=True).stdout
     assert "[1/1]" not in again and len(output.read_text().splitlines()) == 3, again
+
+
+@pytest.mark.slow
+def test_show_part_flips_prints_the_isometry_of_the_flipped_rows_and_draws(tmp_path):
+    import numpy as np
+
+    from unispec_torch.mesh.synthetic import symmetry_map, synthetic_pair
+
+    (tmp_path / "corres").mkdir()
+    mirror = symmetry_map(resolution=1)
+    for name, mesh in zip(("a", "b"), synthetic_pair(0, resolution=1)):
+        mesh.to_trimesh().export(tmp_path / f"{name}.off")
+        np.savetxt(tmp_path / "corres" / f"{name}.vts", np.arange(1, mesh.num_vertices + 1), "%d")
+        np.savetxt(tmp_path / "corres" / f"{name}.sym.vts", mirror + 1, "%d")
+    picture = tmp_path / "flips.png"
+    env = dict(os.environ, OMP_NUM_THREADS="1", MPLBACKEND="Agg")
+    out = subprocess.run(
+        [sys.executable, str(EXAMPLES / "show_part_flips.py"), str(tmp_path), "--pairs", "a:b",
+         "--num-samples", "60", "--points", "300", "--output", str(picture)],
+        capture_output=True, text=True, timeout=300, env=env, check=True,
+    ).stdout
+    row = next(line for line in out.splitlines() if line.startswith("| a -> b |")).split("|")
+    error, flipped = float(row[2]), int(row[3])
+    assert error < 5.0 and flipped <= 3, out  # the synthetic pair is matched right
+    assert picture.stat().st_size > 10_000
