@@ -3,16 +3,19 @@
 For collection pairs with ground truth (``.vts`` and ``.sym.vts``), each pair is matched
 (``default`` preset, dense map) and drawn on the source mesh: every scored ``.vts`` point
 coloured by its error (x100), a red cross on every sample matched nearer the mirror image of
-its truth (the sample's nearest ``.vts`` point decides), an orange ring on every sample whose
-neighbourhood the dense map reverses (:func:`~unispec_torch.dense.sample_orientation` below
-0.6). It also prints, per pair, how isometric the found sample map and the ground truth are on
-the flipped samples' rows (mean ``|d_S / D_S - d_T / D_T|`` against every matched sample):
-when the truth is the less isometric of the two, every geodesic criterion picks the swap.
+its truth (the sample's nearest ``.vts`` point decides; only where the truth and its mirror lie
+more than 3 target sample spacings apart), an orange ring on every matched sample whose
+neighbourhood the final dense map reverses (:func:`~unispec_torch.dense.sample_orientation`
+below the config's ``dense_reversed_below``). It also prints, per pair, how isometric the found
+sample map and the ground truth are on the flipped samples' rows (mean
+``|d_S / D_S - d_T / D_T|`` against every matched sample): when the truth is the less
+isometric of the two, every geodesic criterion picks the swap.
 
 Run::
 
     python examples/show_part_flips.py ../shared/data/tosca_r \\
-        --pairs horse14:horse7 cat4:cat9 cat3:cat4 --output docs/images/tosca_r_leg_swaps.png
+        --pairs horse14:horse7 cat4:cat9 cat3:cat4 horse10:horse14 \\
+        --output docs/images/tosca_r_leg_swaps.png
 """
 
 from __future__ import annotations
@@ -79,7 +82,7 @@ def main(argv=None) -> int:
     import matplotlib.pyplot as plt
 
     figure = plt.figure(figsize=(6 * len(pairs), 11))
-    print("| pair | error x100 | flipped samples | released | "
+    print("| pair | error x100 | flipped samples | reversed (final map) | "
           "distortion of their rows: found / truth |")
     print("|---|---|---|---|---|")
     for column, pair in enumerate(collection):
@@ -91,15 +94,20 @@ def main(argv=None) -> int:
         if args.points < pair.num_points:
             rng = np.random.default_rng(0)
             chosen = np.sort(rng.choice(pair.num_points, args.points, replace=False))
+        if pair.sym_target is None:
+            raise SystemExit(f"{pair.target}: no mirror ground truth (.sym.vts); it is needed")
         points_s = result.source_mesh.from_input(pair.gt_source[chosen])
         points_t = result.target_mesh.from_input(pair.gt_target[chosen])
         mirror_t = result.target_mesh.from_input(pair.sym_target[chosen])
+        known = (points_s >= 0) & (points_t >= 0) & (mirror_t >= 0)  # -1: unknown or removed
+        points_s, points_t, mirror_t = points_s[known], points_t[known], mirror_t[known]
         errors = template_point_errors(
             GeodesicSolver(result.target_mesh), dense_point_predictions(points_s, point_map),
             points_t, sym_target=mirror_t,
         )
         flipped = _flipped_samples(result, points_s, points_t, mirror_t)
-        reversed_ = sample_orientation(result, point_map) < 0.6
+        below = result.config.dense_reversed_below or 0.6
+        reversed_ = (sample_orientation(result, point_map) < below) & (result.matches >= 0)
         found = nearest_sample_rows(result.target, np.maximum(result.matches, 0))
         nearest = np.argmin(np.asarray(result.source.sample_distances)[:, points_s], axis=1)
         truth = found.copy()
@@ -129,7 +137,7 @@ def main(argv=None) -> int:
     figure.colorbar(drawn, ax=figure.axes, shrink=0.5, label="error x100 (clipped at 15)")
     figure.text(0.02, 0.02, "source meshes, two views; colour: the dense map's error on the "
                 "scored .vts points; red x: sample matched nearer the mirror of its truth; "
-                "orange o: sample whose neighbourhood the dense map reverses (score < 0.6)",
+                "orange o: sample whose neighbourhood the dense map reverses",
                 fontsize=11)
     figure.savefig(args.output, dpi=70)
     print(f"picture: {args.output}")

@@ -97,10 +97,16 @@ def test_show_part_flips_prints_the_isometry_of_the_flipped_rows_and_draws(tmp_p
 
     (tmp_path / "corres").mkdir()
     mirror = symmetry_map(resolution=1)
-    for name, mesh in zip(("a", "b"), synthetic_pair(0, resolution=1)):
+    meshes = synthetic_pair(0, resolution=1)
+    # a "truth" that puts one side's lower legs on the other side: the right map reads flipped
+    # there, and the swapped truth is the less isometric of the two
+    vertices = meshes[0].vertices
+    leg = (vertices[:, 1] > 0) & (vertices[:, 2] < np.percentile(vertices[:, 2], 15))
+    truth = {"a": np.arange(len(vertices)), "b": np.where(leg, mirror, np.arange(len(vertices)))}
+    for name, mesh in zip(("a", "b"), meshes):
         mesh.to_trimesh().export(tmp_path / f"{name}.off")
-        np.savetxt(tmp_path / "corres" / f"{name}.vts", np.arange(1, mesh.num_vertices + 1), "%d")
-        np.savetxt(tmp_path / "corres" / f"{name}.sym.vts", mirror + 1, "%d")
+        np.savetxt(tmp_path / "corres" / f"{name}.vts", truth[name] + 1, "%d")
+        np.savetxt(tmp_path / "corres" / f"{name}.sym.vts", mirror[truth[name]] + 1, "%d")
     picture = tmp_path / "flips.png"
     env = dict(os.environ, OMP_NUM_THREADS="1", MPLBACKEND="Agg")
     out = subprocess.run(
@@ -109,6 +115,8 @@ def test_show_part_flips_prints_the_isometry_of_the_flipped_rows_and_draws(tmp_p
         capture_output=True, text=True, timeout=300, env=env, check=True,
     ).stdout
     row = next(line for line in out.splitlines() if line.startswith("| a -> b |")).split("|")
-    error, flipped = float(row[2]), int(row[3])
-    assert error < 5.0 and flipped <= 3, out  # the synthetic pair is matched right
+    flipped, reversed_ = int(row[3]), int(row[4])
+    found, swapped = (float(x) for x in row[5].split("/"))
+    assert flipped >= 2 and reversed_ >= 0, out
+    assert found < swapped, out  # the map that keeps the legs where they are is the isometric one
     assert picture.stat().st_size > 10_000

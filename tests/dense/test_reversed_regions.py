@@ -109,10 +109,18 @@ def test_the_screen_decides_whether_the_full_recomputation_runs(matched):
     result, leg, mirrored = matched
     identity = np.arange(len(leg))
     # the cheap map leaves the released samples where they were: no full recomputation
+    seen = []
+
+    def still(of):
+        seen.append(np.asarray(of.matches).copy())
+        return mirrored
+
     out = relandmark_reversed(result, mirrored, lambda of: pytest.fail("recomputed"),
-                              screen=lambda of: mirrored)
+                              screen=still)
+    assert len(seen) == 1 and (seen[0][out.released] == -1).all()
     assert out.screened_out and not out.accepted and out.released.any()
     assert out.share_moved == 0.0 and (out.point_map == mirrored).all()
+    assert (out.matches == seen[0]).all() and np.isfinite(out.moved).all()
     # the cheap map moves them: the full one is made, and the usual rule keeps it
     full = []
     out = relandmark_reversed(result, mirrored, lambda of: full.append(1) or identity,
@@ -124,16 +132,44 @@ def test_the_screen_decides_whether_the_full_recomputation_runs(matched):
     assert not out.screened_out and not out.accepted and out.share_moved == 0.0
 
 
+def test_the_screen_passes_on_above_half_the_share(matched):
+    """A screen that moved a share in (share / 2, share] goes on to the full map; at or below
+    share / 2 it stops there."""
+    result, leg, mirrored = matched
+    first = relandmark_reversed(result, mirrored, lambda of: np.arange(len(leg)))
+    released = np.flatnonzero(first.released)
+    samples = np.asarray(result.source_samples)
+    far = np.argsort(first.moved[released])[::-1]  # the released samples the fix moves most
+    assert (first.moved[released][far[:2]] > 3).all()
+
+    def moving(count):  # a screen that puts back the first `count` of those samples only
+        def screen(of):
+            out = mirrored.copy()
+            for index in released[far[:count]]:
+                out[samples[index]] = samples[index]
+            return out
+        return screen
+
+    share = 1.5 / len(released)  # one moved sample is in (share / 2, share], none is 0
+    ran = []
+    out = relandmark_reversed(result, mirrored, lambda of: ran.append(1) or mirrored,
+                              share=share, screen=moving(1))
+    assert ran == [1] and not out.screened_out
+    out = relandmark_reversed(result, mirrored, lambda of: pytest.fail("recomputed"),
+                              share=share, screen=moving(0))
+    assert out.screened_out and out.share_moved == 0.0
+
+
 def test_dense_match_screens_on_the_cheaper_basis(matched, monkeypatch):
     import unispec_torch.dense.from_match as from_match
     from unispec_torch.matching import MatcherConfig
 
     result, _, _ = matched
-    sizes, screens = [], []
+    calls, screens = [], []
     real_map, real_relandmark = from_match._dense_map, from_match.relandmark_reversed
 
     def spy_map(of, **options):
-        sizes.append((options.get("final_size"), options.get("num_subset")))
+        calls.append(options)
         return real_map(of, **options)
 
     def spy_relandmark(*args, screen=None, **options):
@@ -142,18 +178,33 @@ def test_dense_match_screens_on_the_cheaper_basis(matched, monkeypatch):
 
     monkeypatch.setattr(from_match, "_dense_map", spy_map)
     monkeypatch.setattr(from_match, "relandmark_reversed", spy_relandmark)
-    config = dataclasses.replace(result.config, dense_eigenpairs=40,
-                                 dense_reversed_screen_eigenpairs=20,
-                                 dense_reversed_screen_subset=300)
-    dense_match(dataclasses.replace(result, config=config))
-    assert sizes[0] == (None, None) and screens[-1] is not None  # the first map: in full
-    sizes.clear()
-    cheap = screens[-1](result)
-    assert sizes[0] == (20, 300) and cheap.shape == (result.source_mesh.num_vertices,)
-    # a screen no cheaper than the full basis is not made
-    same = dataclasses.replace(config, dense_reversed_screen_eigenpairs=40)
-    dense_match(dataclasses.replace(result, config=same))
-    assert screens[-1] is None
+
+    def run(config=None, **options):
+        calls.clear()
+        dense_match(dataclasses.replace(result, config=config or base), **options)
+        return screens[-1]
+
+    base = dataclasses.replace(result.config, dense_eigenpairs=40,
+                               dense_reversed_screen_eigenpairs=20,
+                               dense_reversed_screen_subset=300)
+    screen = run()
+    assert screen is not None and calls[0].get("num_subset") is None  # the first map in full
+    calls.clear()
+    cheap = screen(result)
+    assert (calls[0]["eigenpairs"], calls[0]["final_size"], calls[0]["num_subset"]) == (20, 20, 300)
+    assert cheap.shape == (result.source_mesh.num_vertices,)
+    screen = run(num_subset=200)  # never more vertices than the caller's own subsets
+    calls.clear()
+    screen(result)
+    assert calls[0]["num_subset"] == 200
+    # no screen where it would be no cheaper than the full map
+    assert run(dataclasses.replace(base, dense_reversed_screen_eigenpairs=40)) is None
+    assert run(final_size=20) is None  # the full map stops at 20 eigenpairs itself
+    assert run(eigenpairs=20) is None
+    assert run(dataclasses.replace(base, dense_eigenpairs=None)) is not None  # the result's 50
+    assert run(dataclasses.replace(base, dense_eigenpairs=None,
+                                   dense_reversed_screen_eigenpairs=60)) is None
+    assert run(dataclasses.replace(base, dense_reversed_screen_eigenpairs=None)) is None
     with pytest.raises(ConfigError, match="dense_reversed_screen_subset"):
         MatcherConfig(dense_reversed_screen_subset=0)
     with pytest.raises(ConfigError, match="dense_reversed_screen_eigenpairs"):

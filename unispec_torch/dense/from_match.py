@@ -138,17 +138,7 @@ def dense_match(
     distances = [getattr(getattr(result, side, None), "sample_distances", None)
                  for side in ("source", "target")]
     if below is not None and all(rows is not None for rows in distances):
-        screen = None
-        screen_size = getattr(config, "dense_reversed_screen_eigenpairs", None)
-        full_size = (options.get("final_size") or eigenpairs
-                     or getattr(config, "dense_eigenpairs", None))
-        if screen_size is not None and (full_size is None or screen_size < full_size):
-            def screen(of):
-                return _dense_map(
-                    of, dtype=dtype, device=device,
-                    **{**options, "eigenpairs": screen_size, "final_size": screen_size,
-                       "num_subset": getattr(config, "dense_reversed_screen_subset", 1000)},
-                )
+        screen = _reversed_region_screen(result, config, eigenpairs, options, dtype, device)
         relandmarking = relandmark_reversed(
             result,
             point_map,
@@ -171,6 +161,34 @@ def dense_match(
         warnings.warn(f"{pair_label(result)}: {'; '.join(outcome.reasons)}", DoubtfulMatchWarning,
                       stacklevel=2)
     return outcome
+
+
+def _reversed_region_screen(result, config, eigenpairs, options, dtype, device):
+    """The cheap recomputation of :func:`relandmark_reversed` (``screen``), or None.
+
+    It runs on ``dense_reversed_screen_eigenpairs`` and ``dense_reversed_screen_subset`` (no
+    more vertices than the caller's ``num_subset``), and only when that basis is smaller
+    than the one the full map uses (its ``eigenpairs`` or the config's ``dense_eigenpairs``,
+    else the result's own basis; ``final_size`` when smaller; both clipped to the meshes).
+    """
+    size = getattr(config, "dense_reversed_screen_eigenpairs", None)
+    if size is None:
+        return None
+    basis = (eigenpairs or getattr(config, "dense_eigenpairs", None)
+             or len(result.source_operators.evals))
+    full = min(options.get("final_size") or basis, basis)
+    most = min(result.source_mesh.num_vertices, result.target_mesh.num_vertices) - 1
+    if min(size, most) >= min(full, most):
+        return None  # no cheaper than the full map: no screen
+    subset = getattr(config, "dense_reversed_screen_subset", 1000)
+    if options.get("num_subset") is not None:
+        subset = min(subset, options["num_subset"])
+    screened = {**options, "eigenpairs": size, "final_size": size, "num_subset": subset}
+
+    def screen(of):
+        return _dense_map(of, dtype=dtype, device=device, **screened)
+
+    return screen
 
 
 def _dense_map(

@@ -32,17 +32,18 @@ class Relandmarking:
     Attributes:
         scores: float64 ``[n]``: share of orientation-keeping faces around each source sample.
         released: bool ``[n]``: samples whose matches were released (matched, score below
-            the threshold; none when nothing was recomputed because too many read reversed).
+            the threshold; none when too many read reversed, so that nothing was tried).
         moved: float64 ``[n]``: how far the recomputed map put each sample from the first map's
             image, in target sample spacings (NaN where nothing was recomputed).
         share_moved: share of the released samples moved farther than the threshold.
-        screened_out: the cheap recomputation (``screen``) moved too few of them, so the full
-            one was not made (``moved`` and ``share_moved`` are then the screen's).
         accepted: whether the recomputed map was kept (it moved them, and it is more
             isometric to the kept samples).
         point_map: int64 ``[N_s]``: the map kept (the first one unless accepted).
         matches: int64 ``[n]``: the result's matches with the released ones set to -1 (the
             landmarks the kept map was computed from when accepted).
+        screened_out: the cheap recomputation (``screen``) moved too few of the released
+            samples, so the full one was not made (``moved`` and ``share_moved`` are then the
+            screen's; the first map is kept).
     """
 
     scores: np.ndarray

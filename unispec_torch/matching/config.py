@@ -128,9 +128,11 @@ class MatcherConfig:
     better;
     :func:`~unispec_torch.dense.reversed_regions.relandmark_reversed`, neighbourhoods of
     ``dense_reversed_radius`` sample spacings; None = never), ``dense_reversed_screen_eigenpairs``
-    and ``dense_reversed_screen_subset`` (the recomputation is first made on this cheaper basis
-    and ZoomOut subset, and made in full only when the released samples move there; None = no
-    screen), ``prepare_dense`` (compute the
+    (100) and ``dense_reversed_screen_subset`` (1000 vertices): the recomputation is first made
+    on this basis and ZoomOut subset, and made in full only when more than half of
+    ``dense_reversed_share`` of the released samples moved farther than
+    ``dense_reversed_moved`` there; no screen when its basis is not smaller than the dense
+    step's, None = never screen), ``prepare_dense`` (compute the
     ``dense_eigenpairs`` basis in stage 1, inside the ``prepare_workers`` processes, instead
     of on demand in the dense step: the CLI's ``match --dense``; the same basis either way).
 
