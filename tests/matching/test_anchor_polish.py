@@ -68,11 +68,19 @@ def test_an_anchor_on_the_wrong_side_comes_back(self_anchors):
     """One lateral anchor moved to its mirror twin: the induced map keeps the orientation
     worse; the polish moves it back."""
     res, mirror, pairwise, frames = self_anchors
-    lateral = [
-        i for i in _lateral(res, mirror, pairwise) if mirror[res.source[i]] not in res.target
-    ]
-    assert lateral, "the shape needs a lateral anchor whose twin is no anchor"
-    i = lateral[0]
+    lateral = _lateral(res, mirror, pairwise)
+    assert lateral, "the shape needs a lateral anchor"
+    i = next((i for i in lateral if mirror[res.source[i]] not in res.target), None)
+    if i is None:  # the search found its twin too (it does with some BLAS builds): drop the twin
+        i = lateral[0]
+        twin = int(np.flatnonzero(res.target == mirror[res.source[i]])[0])
+        kept = np.delete(np.arange(res.num_anchors), twin)
+        res = _with_targets(
+            dataclasses.replace(res, source=res.source[kept]), res.target[kept], pairwise, frames
+        )
+        i -= int(twin < i)
+        assert polish_anchors(pairwise, pairwise, frames, frames, res,
+                              orientation_weight=0.15) is res  # still the right anchors
     target = res.target.copy()
     target[i] = mirror[res.source[i]]
     wrong = _with_targets(res, target, pairwise, frames)
