@@ -48,11 +48,11 @@ def _parse(argv=None) -> argparse.Namespace:
     return parser.parse_args(argv)
 
 
-def _flipped_samples(result, points_s, points_t, mirror_t) -> np.ndarray:
+def _flipped_samples(result, nearest, points_t, mirror_t) -> np.ndarray:
     """bool ``[n]``: samples matched nearer the mirror of their truth than the truth, where the
-    two lie more than 3 target spacings apart (the nearest scored point stands for a sample)."""
-    source, target = result.source, result.target
-    nearest = np.argmin(np.asarray(source.sample_distances)[:, points_s], axis=1)
+    two lie more than 3 target spacings apart (``nearest``: the scored point that stands for
+    each sample)."""
+    target = result.target
     truth, mirror = points_t[nearest], mirror_t[nearest]
     rows = np.asarray(target.sample_distances)
     at = nearest_sample_rows(target, np.maximum(result.matches, 0))
@@ -105,11 +105,11 @@ def main(argv=None) -> int:
             GeodesicSolver(result.target_mesh), dense_point_predictions(points_s, point_map),
             points_t, sym_target=mirror_t,
         )
-        flipped = _flipped_samples(result, points_s, points_t, mirror_t)
-        below = result.config.dense_reversed_below or 0.6
+        nearest = np.argmin(np.asarray(result.source.sample_distances)[:, points_s], axis=1)
+        flipped = _flipped_samples(result, nearest, points_t, mirror_t)
+        below = result.config.dense_reversed_below  # the default preset's
         reversed_ = (sample_orientation(result, point_map) < below) & (result.matches >= 0)
         found = nearest_sample_rows(result.target, np.maximum(result.matches, 0))
-        nearest = np.argmin(np.asarray(result.source.sample_distances)[:, points_s], axis=1)
         truth = found.copy()
         truth[flipped] = nearest_sample_rows(result.target, points_t[nearest[flipped]])
         rows = np.flatnonzero(flipped)

@@ -171,3 +171,25 @@ def test_dense_map_doubts_names_a_straying_map():
     assert unchecked.shape == dense.shape
     with pytest.raises(ConfigError, match="sample distances"):
         dense_map_doubts(result, dense)
+
+
+def test_the_doubt_warning_points_at_the_callers_line():
+    import dataclasses
+    import warnings
+
+    from unispec_torch.dense import dense_from_match, dense_match
+    from unispec_torch.errors import DoubtfulMatchWarning
+    from unispec_torch.matching import ShapeMatcher
+
+    result = ShapeMatcher(num_samples=60).match(*synthetic_pair(0, resolution=1))
+    result = dataclasses.replace(
+        result, config=dataclasses.replace(result.config, doubt_dense_stray=1e-6)
+    )
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always")
+        dense_from_match(result)
+        dense_match(result, warn=True)
+        dense_match(result)  # reasons returned, no warning
+    doubts = [w for w in seen if issubclass(w.category, DoubtfulMatchWarning)]
+    assert len(doubts) == 2 and all(w.filename == __file__ for w in doubts)
+    assert doubts[1].lineno == doubts[0].lineno + 1

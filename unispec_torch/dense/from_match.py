@@ -100,9 +100,7 @@ def dense_from_match(
         True
     """
     outcome = dense_match(result, dtype=dtype, device=device, eigenpairs=eigenpairs, **options)
-    if outcome.reasons:  # warned here, so that the warning points at the caller's line
-        warnings.warn(f"{pair_label(result)}: {'; '.join(outcome.reasons)}", DoubtfulMatchWarning,
-                      stacklevel=2)
+    _warn_doubtful(result, outcome.reasons)  # here, so that it points at the caller's line
     return outcome.point_map
 
 
@@ -152,15 +150,22 @@ def dense_match(
         point_map = relandmarking.point_map
         if relandmarking.accepted:  # the released matches no longer count as landmarks
             landmarks = dataclasses.replace(result, matches=relandmarking.matches)
-            cells = np.argmin(np.asarray(result.source.sample_distances), axis=0)
+            cells = nearest_sample_rows(result.source, np.arange(result.source_mesh.num_vertices))
             compared = ~relandmarking.released[cells]
     outcome = DenseMatch(point_map, relandmarking=relandmarking)
     with contextlib.suppress(ConfigError):  # the result keeps no sample distances: no check
         outcome.stray, outcome.reasons = dense_map_doubts(landmarks, point_map, compared)
-    if warn and outcome.reasons:
-        warnings.warn(f"{pair_label(result)}: {'; '.join(outcome.reasons)}", DoubtfulMatchWarning,
-                      stacklevel=2)
+    if warn:
+        _warn_doubtful(result, outcome.reasons)
     return outcome
+
+
+def _warn_doubtful(result, reasons: list[str]) -> None:
+    """The :class:`~unispec_torch.errors.DoubtfulMatchWarning` of a doubtful dense map, pointed
+    at the line that called this module's public function."""
+    if reasons:
+        warnings.warn(f"{pair_label(result)}: {'; '.join(reasons)}", DoubtfulMatchWarning,
+                      stacklevel=3)
 
 
 def _reversed_region_screen(result, config, eigenpairs, options, dtype, device):

@@ -130,9 +130,8 @@ def sample_orientation(result, point_map, *, radius: float = 1.5) -> np.ndarray:
     if source is None or getattr(source, "sample_distances", None) is None:
         raise ConfigError("the match result keeps no source sample distances (result.source)")
     signs = face_orientation(result.source_mesh, result.target_mesh, point_map)
-    distances = np.asarray(source.sample_distances)
-    n = distances.shape[0]
-    cell = np.argmin(distances, axis=0)[result.source_mesh.faces[:, 0]]
+    n = np.asarray(source.sample_distances).shape[0]
+    cell = nearest_sample_rows(source, result.source_mesh.faces[:, 0])
     kept = np.bincount(cell, weights=signs > 0, minlength=n)
     counted = np.bincount(cell, weights=signs != 0, minlength=n)
     near = (np.asarray(source.pairwise) <= radius * source.spacing * source.d_max).astype(float)
