@@ -287,3 +287,35 @@ def test_a_real_mirrored_paw_reads_reversed(shared_data):
     inside = paw[source.faces].all(1)
     assert inside.sum() > 100 and (signs[inside] == -1).mean() > 0.95
     assert (signs[~paw[source.faces].any(1)] == 1).mean() > 0.99
+
+
+@pytest.mark.slow
+def test_a_real_swapped_leg_pair_is_repaired_with_and_without_the_screen(shared_data):
+    """TOSCA_r horse10 -> horse14: its sample matches put a hind leg on the wrong side
+    (7.0 x100 before the repair, 1.4 after, docs/results.md "Reversed regions"). The screen
+    passes it on to the full recomputation, and the map is the same as without the screen."""
+    from unispec_torch.data import ShapeCollection
+    from unispec_torch.matching import ShapeMatcher
+    from unispec_torch.mesh import GeodesicSolver
+    from unispec_torch.metrics import dense_point_predictions, template_point_errors
+
+    folder = shared_data / "tosca_r"
+    if not (folder / "horse10.off").exists():
+        pytest.skip("no TOSCA_r horses in ../shared/data")
+    pair = ShapeCollection(folder, pairs=[("horse10", "horse14")])[0]
+    result = ShapeMatcher().match(pair.source_path, pair.target_path)
+    screened = dense_match(result)
+    done = screened.relandmarking
+    assert done.accepted and not done.screened_out and done.share_moved > 0.05
+    unscreened = dataclasses.replace(
+        result, config=dataclasses.replace(result.config, dense_reversed_screen_eigenpairs=None)
+    )
+    assert (dense_match(unscreened).point_map == screened.point_map).all()
+    points = np.random.default_rng(0).choice(pair.num_points, 500, replace=False)
+    source = result.source_mesh.from_input(pair.gt_source[points])
+    target = result.target_mesh.from_input(pair.gt_target[points])
+    errors = template_point_errors(
+        GeodesicSolver(result.target_mesh), dense_point_predictions(source, screened.point_map),
+        target,
+    )
+    assert errors.mean < 0.03  # 0.014 measured; the swapped map scored 0.070
