@@ -1,7 +1,7 @@
 """Compare dense-step options on a collection: each pair matched once, its dense map per option set.
 
-The sparse match (the `default` preset) is the same for every option set, so the differences
-are the dense step's alone. Each option set is a JSON object of keywords of
+The sparse match (of `--preset`, `default` unless told) is the same for every option set, so
+the differences are the dense step's alone. Each option set is a JSON object of keywords of
 :func:`unispec_torch.dense.dense_from_match` (for example ``{"num_subset": 3000}`` or
 ``{"fine_step": 8, "fine_from": 100}``; ``{}`` is today's default). Scored as the field
 scores (mean geodesic error on every ground-truth point / sqrt(target area), x100); the
@@ -15,6 +15,8 @@ Usage::
 
     python examples/compare_dense_options.py ../shared/data/tosca_r --pairs PAIRS.txt \\
         --options '{}' '{"num_subset": 3000}' --output dense_options.csv
+    python examples/compare_dense_options.py ../shared/data/faust_r --pairs PAIRS.txt \\
+        --preset learned --options '{}' '{"descriptor_weight": 4}'
 """
 
 from __future__ import annotations
@@ -41,6 +43,8 @@ def _parse() -> argparse.Namespace:
     parser.add_argument("--options", nargs="+", default=["{}"], help="JSON option sets")
     parser.add_argument("--output", type=Path, default=Path("dense_options.csv"))
     parser.add_argument("--limit", type=int, default=None, help="first N pairs only")
+    parser.add_argument("--preset", default="default", help="matcher preset of the matches")
+    parser.add_argument("--weights", default=None, help="checkpoint of --preset learned")
     return parser.parse_args()
 
 
@@ -68,7 +72,8 @@ def main() -> int:
             ]
     done = {(r["source"], r["target"], r["options"]) for r in rows}
     # the dense bases come with the prepared shapes (once per mesh), outside the timings
-    matcher = ShapeMatcher("default", prepare_dense=True)
+    extra = {"weights": args.weights} if args.weights else {}
+    matcher = ShapeMatcher(args.preset, prepare_dense=True, **extra)
     prepared = {}
 
     def prepare(name, path):

@@ -57,7 +57,11 @@ from tqdm.auto import tqdm  # noqa: E402
 
 from unispec_torch.data.collection import ShapeCollection  # noqa: E402
 from unispec_torch.learning.evaluation import DistanceTable, scored_points  # noqa: E402
-from unispec_torch.learning.model import LearnedCorrespondence, save_model  # noqa: E402
+from unispec_torch.learning.model import (  # noqa: E402
+    LearnedCorrespondence,
+    load_model,
+    save_model,
+)
 from unispec_torch.learning.shapes import prepare_collection  # noqa: E402
 from unispec_torch.learning.training import (  # noqa: E402
     LOSSES,
@@ -82,7 +86,18 @@ def parse_args(argv=None):
     p.add_argument("--steps-per-epoch", type=int, default=40)
     p.add_argument("--batch-size", type=int, default=1, help="pairs per step and worker")
     p.add_argument("--lr", type=float, default=1e-3)
-    p.add_argument("--loss", choices=LOSSES, default="supervised")
+    p.add_argument("--loss", choices=LOSSES, default="supervised",
+                   help="points: per-vertex soft map of template points (no USE layer)")
+    p.add_argument("--points", type=int, default=512,
+                   help="template points per pair and direction, --loss points")
+    p.add_argument("--point-stride", type=int, default=2,
+                   help="--loss points draws among every k-th template point, from")
+    p.add_argument("--point-offset", type=int, default=1,
+                   help="this one (default: the odd ones, none of the every-10th that the "
+                        "per-epoch validation scores)")
+    p.add_argument("--init", type=Path, default=None,
+                   help="start from this checkpoint's weights and architecture (it overrides "
+                        "--input/--width/...; its training minutes count towards --time-limit)")
     p.add_argument("--layer", choices=("use", "softmax"), default="softmax",
                    help="soft map the loss sees (softmax: what trained the shipped model; "
                         "use: through the USE layer, learned nothing in the same budget)")
@@ -152,6 +167,15 @@ def build_model(args) -> LearnedCorrespondence:
     )
 
 
+def warm_start(path: Path, device) -> tuple[LearnedCorrespondence, float]:
+    """The model of a checkpoint (``save_model`` or this script's) and its training seconds."""
+    data = torch.load(path, map_location="cpu", weights_only=False)
+    minutes = (data.get("metadata") or {}).get("trained_minutes")
+    if minutes is None:  # this script's last.pt / best.pt
+        minutes = data.get("elapsed", 0.0) / 60
+    return load_model(path, device=device).train(), 60.0 * float(minutes)
+
+
 def load_records(args, collection, names, rank: int):
     cache = OperatorCache(args.cache)
     return prepare_collection(
@@ -177,9 +201,15 @@ def write_curve(path: Path, history: list[dict]) -> None:
     trained = [r for r in history if r["epoch"] > 0]
     ax[0].plot([r["epoch"] for r in trained], [r["loss"] for r in trained], "o-")
     ax[0].set(xlabel="epoch", ylabel="training loss (mean of the epoch)", title="loss")
-    ax[1].plot(epochs, [100 * r["val_mean"] for r in history], "o-", label="learned")
+    learned = [100 * r["val_mean"] for r in history]
+    ax[1].plot(epochs, learned, "o-", label="learned")
     if history and "hks_mean" in history[0]:
-        ax[1].axhline(100 * history[0]["hks_mean"], color="gray", ls="--", label="HKS (NN)")
+        hks = 100 * history[0]["hks_mean"]
+        if hks <= 3 * max(learned):
+            ax[1].axhline(hks, color="gray", ls="--", label="HKS (NN)")
+        else:  # a fine-tuned curve would be a flat line under it: keep the curve's scale
+            ax[1].plot([], [], color="gray", ls="--", label=f"HKS (NN): {hks:.1f}, off the scale")
+            ax[1].set_ylim(0, 1.15 * max(learned))
     ax[1].set(xlabel="epoch", ylabel="mean geodesic error / sqrt(area) x100",
               title="validation (person 7)")
     ax[1].legend()
@@ -212,9 +242,23 @@ def run(rank: int, world: int, args) -> None:
     if rank != 0:
         records = load_records(args, collection, train_names, rank)
     torch.manual_seed(args.seed)
-    model = build_model(args).to(device)
+    model, elapsed = build_model(args).to(device), 0.0
+    if args.init is not None:
+        model, elapsed = warm_start(args.init, device)
+    tables, candidates = {}, None
+    if args.loss == "points":  # truth distances of the point loss, cached with the records
+        cache = OperatorCache(args.cache)
+        if args.point_stride < 1 or not 0 <= args.point_offset < args.point_stride:
+            raise SystemExit("--point-stride must be >= 1 and 0 <= --point-offset < it")
+        missing = [n for n in train_names if records[n].points is None]
+        if missing:
+            raise SystemExit(f"--loss points needs template points; none for {missing[:3]}")
+        size = min(len(records[n].points) for n in train_names)
+        candidates = np.arange(args.point_offset, size, args.point_stride)
+        tables = {n: DistanceTable(records[n].mesh, records[n].points[candidates], cache=cache)
+                  for n in train_names}
     optimizer = torch.optim.Adam(model.parameters(), lr=args.lr)
-    history, best, start_epoch, elapsed = [], float("inf"), 1, 0.0
+    history, best, start_epoch = [], float("inf"), 1
     args.out.mkdir(parents=True, exist_ok=True)
     last = args.out / "last.pt"
     if args.resume and last.exists():
@@ -245,7 +289,8 @@ def run(rank: int, world: int, args) -> None:
         history.append({"epoch": 0, "steps": 0, "seconds": 0.0, "loss": float("nan"),
                         "step_seconds": float("nan"), "val_mean": mean, "val_flip": flip,
                         "hks_mean": hks_mean, "val_sample": sample})
-        print(f"epoch 0: untrained {100 * mean:.2f} (USE samples {100 * sample:.2f}), HKS "
+        start = "untrained" if args.init is None else f"from {args.init.name}"
+        print(f"epoch 0: {start} {100 * mean:.2f} (USE samples {100 * sample:.2f}), HKS "
               f"{100 * hks_mean:.2f} (x100)")
     for epoch in range(start_epoch, args.epochs + 1):
         if args.time_limit is not None and elapsed > 60 * args.time_limit:
@@ -259,7 +304,8 @@ def run(rank: int, world: int, args) -> None:
             pairs = random_pairs(train_names, args.batch_size, rng)
             value, sec = train_step(net, optimizer, records, pairs, loss=args.loss,
                                     auxiliary=args.auxiliary, device=device,
-                                    generator=generator)
+                                    generator=generator, tables=tables, num_points=args.points,
+                                    candidates=candidates, rng=rng)
             losses.append(value)
             seconds.append(sec)
             bar.set_postfix(loss=f"{value:.4f}", s=f"{sec:.2f}")
@@ -279,7 +325,7 @@ def run(rank: int, world: int, args) -> None:
             if row[args.select] < best:
                 best = row[args.select]
                 torch.save({"model": payload, "epoch": epoch, "val_mean": mean,
-                            "val_sample": sample},
+                            "val_sample": sample, "elapsed": elapsed},
                            args.out / "best.pt")
             torch.save({"model": payload, "optimizer": optimizer.state_dict(),
                         "history": history, "best": best, "elapsed": elapsed, "epoch": epoch},
@@ -322,7 +368,7 @@ def finish(args, model, records, score, final_pairs, history, elapsed) -> None:
     stride = args.final_stride
     trained = score(final_pairs, hks=True, stride=stride)
     torch.manual_seed(args.seed)  # the same architecture with its initial weights
-    untrained = score(final_pairs, scored=build_model(args), stride=stride)
+    untrained = score(final_pairs, scored=LearnedCorrespondence(**model.config), stride=stride)
     with open(args.out / "final.csv", "w", newline="") as f:
         writer = csv.writer(f)
         writer.writerow(["source", "target", "learned", "untrained", "hks", "learned_flip"])

@@ -142,6 +142,37 @@ def test_landmark_guidance_rescues_a_wrong_initial_map(synthetic):
         zoomout(evecs, evecs_t, C0, **{**guided, "landmarks": (landmarks, landmarks[:3])})
 
 
+def test_descriptor_guidance_rescues_a_wrong_initial_map(synthetic):
+    """Descriptors that tell the vertices apart (here the coordinates, the shape being matched
+    to a permutation of itself) pull every level towards them, as the landmarks do."""
+    import torch.nn.functional as F
+
+    mesh, ops, perm = synthetic
+    _, evecs, _ = normalize_eigenbasis(ops["evals"], ops["evecs"], ops["mass"])
+    evecs_t = evecs[perm]
+    signs = torch.ones(8, dtype=evecs.dtype)
+    signs[[1, 2, 4]] = -1.0
+    C0 = torch.diag(signs)
+    xyz = torch.as_tensor(mesh.vertices, dtype=evecs.dtype)
+    xyz = F.normalize(xyz - xyz.mean(0), dim=1)
+    truth = torch.arange(mesh.num_vertices)
+
+    def accuracy(**guide):
+        C = zoomout(evecs, evecs_t, C0, final_size=30, step=2, bijective=True, **guide)
+        point_map = nearest_neighbor(evecs[:, :30] @ C, evecs_t[:, :30])
+        return float((perm[point_map] == truth).double().mean())
+
+    assert accuracy() < 0.5
+    assert accuracy(descriptors=(xyz, xyz[perm]), descriptor_weight=4.0) > 0.95
+    assert accuracy(descriptors=(xyz, xyz[perm]), descriptor_weight=4.0,
+                    coarse_assignment="lap") > 0.95
+    with pytest.raises(TensorError, match="one row per vertex"):
+        zoomout(evecs, evecs_t, C0, final_size=30, descriptors=(xyz[:-1], xyz))
+    with pytest.raises(ConfigError, match="descriptor_weight"):
+        zoomout(evecs, evecs_t, C0, final_size=30, descriptors=(xyz, xyz),
+                descriptor_weight=float("nan"))
+
+
 def test_pointwise_functional_map_of_identity_is_identity(synthetic):
     _, ops, _ = synthetic
     _, evecs, mass = normalize_eigenbasis(ops["evals"], ops["evecs"], ops["mass"])

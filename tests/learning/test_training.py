@@ -34,6 +34,38 @@ def test_train_step_updates_the_network(pair_records):
     assert not torch.allclose(before, model.network.output.weight)
 
 
+def test_point_loss_step_trains_per_vertex_features(pair_records):
+    from unispec_torch.errors import TensorError
+    from unispec_torch.learning.evaluation import DistanceTable
+
+    torch.manual_seed(0)
+    records = {f"pose{i}": r for i, r in enumerate(pair_records)}
+    candidates = np.arange(0, len(pair_records[0].points), 4)
+    tables = {n: DistanceTable(r.mesh, r.points[candidates]) for n, r in records.items()}
+    model = LearnedCorrespondence(out_channels=6, width=8, num_blocks=1, num_eigenpairs=16,
+                                  num_energies=8, layer="softmax")
+    opt = torch.optim.Adam(model.parameters(), lr=1e-2)
+    pairs = [("pose0", "pose1"), ("pose1", "pose0")]
+    values = [train_step(model, opt, records, pairs, loss="points", tables=tables,
+                         num_points=30, candidates=candidates, rng=np.random.default_rng(0))[0]
+              for _ in range(6)]  # the same points every step: the losses compare
+    assert all(np.isfinite(values)) and values[-1] < values[0]
+    with pytest.raises(TensorError, match="needs tables"):
+        train_step(model, opt, records, pairs, loss="points")
+    with pytest.raises(TensorError, match="num_points"):
+        train_step(model, opt, records, pairs, loss="points", tables=tables, num_points=0,
+                   candidates=candidates)
+    with pytest.raises(TensorError, match="candidates must be"):
+        train_step(model, opt, records, pairs, loss="points", tables=tables,
+                   candidates=candidates + 10**6)
+    with pytest.raises(TensorError, match="auxiliary"):
+        train_step(model, opt, records, pairs, loss="points", tables=tables,
+                   candidates=candidates, auxiliary=0.5)
+    with pytest.raises(TensorError, match="no distance table for pose1$"):
+        train_step(model, opt, records, pairs, loss="points", tables={"pose0": tables["pose0"]},
+                   candidates=candidates)
+
+
 def test_validate_scores_learned_and_hks(pair_records):
     from unispec_torch.learning.evaluation import DistanceTable, scored_points
 
@@ -80,3 +112,14 @@ def test_quick_ddp_run_then_resume(tmp_path):
     assert all(0 < float(r["val_mean"]) < 1 for r in rows)
     assert (out / "curve.png").stat().st_size > 5_000
     assert load_model(tmp_path / "m.pt").config["width"] == 16
+
+
+def test_quick_point_loss_run_from_a_checkpoint(tmp_path):
+    first = run_script("--export", str(tmp_path / "m.pt"), out=tmp_path / "a")
+    assert "best: epoch 1" in first
+    printed = run_script("--loss", "points", "--points", "40", "--point-stride", "3",
+                         "--init", str(tmp_path / "m.pt"), out=tmp_path / "b")
+    assert "epoch 0: from m.pt" in printed, printed
+    with open(tmp_path / "b" / "curve.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert float(rows[1]["loss"]) > 0 and float(rows[1]["seconds"]) > 0

@@ -150,11 +150,12 @@ def test_learned_features_join_the_dense_search(monkeypatch):
     # the config's weight reaches the dense step, a caller's own weight wins
     import unispec_torch.dense.from_match as from_match
 
-    seen = []
+    seen, levels = [], []
     real = from_match.dense_correspondence
 
     def spy(*args, **kwargs):
         seen.append((kwargs.get("descriptors"), kwargs.get("descriptor_weight")))
+        levels.append(kwargs.get("descriptor_levels"))
         return real(*args, **kwargs)
 
     monkeypatch.setattr(from_match, "dense_correspondence", spy)
@@ -165,6 +166,10 @@ def test_learned_features_join_the_dense_search(monkeypatch):
     dense_from_match(result, descriptor_weight=0.5)
     assert [w for _, w in seen] == [3.0, 0.5]
     assert seen[0][0][0].shape == (len(fused), 64)
+    # and they join the ZoomOut levels unless the config says otherwise
+    result.config = replace(result.config, dense_descriptor_levels=False)
+    dense_from_match(result)
+    assert levels == [True, True, False]
     # shapes prepared with learned features, matched under an HKS config: spectral only
     result.config = replace(result.config, features="hks")
     seen.clear()

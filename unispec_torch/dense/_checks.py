@@ -8,7 +8,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from unispec_torch._checks import check_positive_int
+from unispec_torch._checks import _is_real, check_positive_int
 from unispec_torch.errors import ConfigError, TensorError
 from unispec_torch.functional._validation import (
     check_float,
@@ -83,3 +83,28 @@ def _check_nonnegative(value, name: str) -> float:
     ):
         raise ConfigError(f"{name} must be a number >= 0, got {value!r}")
     return float(value)
+
+
+def _check_descriptors(descriptors, weight, phi_s: Tensor, phi_t: Tensor):
+    """``((D_s, D_t), weight)``: a pair of float ``[N_s, C]`` and ``[N_t, C]`` descriptors
+    checked against the bases' rows, cast to their dtype and device, each row divided by its
+    norm, and their weight (finite, > 0) as a float."""
+    if not isinstance(descriptors, (tuple, list)) or len(descriptors) != 2:
+        raise ConfigError("descriptors must be a pair (source [N_s, C], target [N_t, C])")
+    if not (_is_real(weight) and math.isfinite(weight) and weight > 0):
+        raise ConfigError(f"descriptor_weight must be finite and > 0, got {weight!r}")
+    checked = []
+    for d, name, basis in zip(descriptors, ("descriptors[0]", "descriptors[1]"), (phi_s, phi_t)):
+        check_float(d, name, ndim=2)
+        if d.shape[0] != basis.shape[0]:
+            raise TensorError(
+                f"{name} must have one row per vertex ({basis.shape[0]}), got {tuple(d.shape)}"
+            )
+        d = d.to(device=basis.device, dtype=basis.dtype)
+        checked.append(d / d.norm(dim=1, keepdim=True).clamp_min(torch.finfo(d.dtype).tiny))
+    if checked[0].shape[1] != checked[1].shape[1]:
+        raise TensorError(
+            f"descriptors[0] {tuple(checked[0].shape)} and descriptors[1] "
+            f"{tuple(checked[1].shape)} must have the same number of channels"
+        )
+    return (checked[0], checked[1]), float(weight)

@@ -41,15 +41,15 @@ Example:
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass, field
 
 import torch
 from torch import Tensor
 
-from unispec_torch._checks import _is_real, check_choice
+from unispec_torch._checks import check_choice
 from unispec_torch.dense._checks import (
+    _check_descriptors,
     _check_indices,
     _check_nonnegative,
     _check_size,
@@ -67,7 +67,7 @@ from unispec_torch.dense.neighbors import (
     vertex_neighbors,
 )
 from unispec_torch.dense.precise import precise_map
-from unispec_torch.dense.zoomout import _pointwise_functional_map, zoomout
+from unispec_torch.dense.zoomout import _pointwise_functional_map, typical_mismatch, zoomout
 from unispec_torch.errors import ConfigError, TensorError
 from unispec_torch.functional._validation import (
     check_float,
@@ -136,6 +136,7 @@ def dense_correspondence(
     inverse: bool = False,
     descriptors: tuple[Tensor, Tensor] | None = None,
     descriptor_weight: float = 1.0,
+    descriptor_levels: bool = False,
     seed: int = 0,
     max_block: int = MAX_BLOCK,
 ) -> DenseMap:
@@ -194,6 +195,9 @@ def dense_correspondence(
             spectral basis keeps the map smooth, the descriptors pull it where 100 eigenpairs
             cannot reach (docs/results.md, "Learned features").
         descriptor_weight: ``w`` above (finite, > 0).
+        descriptor_levels: the descriptors also join every ZoomOut level's search
+            (:func:`zoomout`), not only the final one; the refits on all vertices after the
+            levels (``refine_iterations``) stay spectral.
         seed: seed of the random subsets.
         max_block: largest distance block held at once.
 
@@ -282,6 +286,8 @@ def dense_correspondence(
         landmark_weight=max(landmark_weight, 1e-12),
         landmark_time=landmark_time,
         landmark_release=landmark_release,
+        descriptors=descriptors if descriptor_levels else None,
+        descriptor_weight=descriptor_weight,
         max_block=max_block,
     )
     guide = (
@@ -367,44 +373,10 @@ def _with_descriptors(query, reference, point_map, descriptors, weight: float):
     median mismatch along ``point_map`` (long ``[N_s]``), the descriptors then times
     ``weight``."""
     d_s, d_t = descriptors
-    spectral = _typical((query - reference[point_map]).norm(dim=1))
-    described = _typical((d_s - d_t[point_map]).norm(dim=1))
+    spectral = typical_mismatch(query - reference[point_map])
+    described = typical_mismatch(d_s - d_t[point_map])
     scale = weight * spectral / described
     return (torch.cat([query, scale * d_s], 1), torch.cat([reference, scale * d_t], 1))
-
-
-def _typical(mismatch: Tensor) -> Tensor:
-    """Scalar: the median of ``mismatch [N]`` (>= 0); the mean where more than half are exact;
-    1 where all are."""
-    value = mismatch.median()
-    if not value > 0:
-        value = mismatch.mean()
-    return value if value > 0 else torch.ones_like(value)
-
-
-def _check_descriptors(descriptors, weight, phi_s: Tensor, phi_t: Tensor):
-    """``((D_s, D_t), weight)``: a pair of float ``[N_s, C]`` and ``[N_t, C]`` descriptors
-    checked against the bases' rows, cast to their dtype and device, each row divided by its
-    norm, and their weight (finite, > 0) as a float."""
-    if not isinstance(descriptors, (tuple, list)) or len(descriptors) != 2:
-        raise ConfigError("descriptors must be a pair (source [N_s, C], target [N_t, C])")
-    if not (_is_real(weight) and math.isfinite(weight) and weight > 0):
-        raise ConfigError(f"descriptor_weight must be finite and > 0, got {weight!r}")
-    checked = []
-    for d, name, basis in zip(descriptors, ("descriptors[0]", "descriptors[1]"), (phi_s, phi_t)):
-        check_float(d, name, ndim=2)
-        if d.shape[0] != basis.shape[0]:
-            raise TensorError(
-                f"{name} must have one row per vertex ({basis.shape[0]}), got {tuple(d.shape)}"
-            )
-        d = d.to(device=basis.device, dtype=basis.dtype)
-        checked.append(d / d.norm(dim=1, keepdim=True).clamp_min(torch.finfo(d.dtype).tiny))
-    if checked[0].shape[1] != checked[1].shape[1]:
-        raise TensorError(
-            f"descriptors[0] {tuple(checked[0].shape)} and descriptors[1] "
-            f"{tuple(checked[1].shape)} must have the same number of channels"
-        )
-    return (checked[0], checked[1]), float(weight)
 
 
 def soft_to_landmarks(

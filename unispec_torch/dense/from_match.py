@@ -83,10 +83,11 @@ def dense_from_match(
     when a part is twice as long on the target (a neck), it pulls the source's neighbourhood
     into it (docs/results.md, "Non-isometric pairs"). With learned features
     (``features="learned"``) the prepared shapes keep them per vertex, and they join the
-    final search at the config's ``dense_descriptor_weight`` (``descriptors`` of
-    :func:`dense_correspondence`). Where the map reverses the surface's orientation around
-    some samples (a leg on the wrong side), their matches are released and the map computed
-    again (:func:`~unispec_torch.dense.reversed_regions.relandmark_reversed`, the config's
+    ZoomOut levels (``dense_descriptor_levels``) and the final search at the config's
+    ``dense_descriptor_weight`` (``descriptors`` of :func:`dense_correspondence`). Where the
+    map reverses the surface's orientation around some samples (a leg on the wrong side),
+    their matches are released and the map computed again
+    (:func:`~unispec_torch.dense.reversed_regions.relandmark_reversed`, the config's
     ``dense_reversed_*``). A map that strays far from the sample-level one
     (:func:`dense_map_doubts`) raises a :class:`~unispec_torch.errors.DoubtfulMatchWarning`
     (not checked when the result keeps no sample distances). :func:`dense_match` returns the
@@ -264,6 +265,8 @@ def _dense_map(
         if learned and weight is not None and all(f is not None for f in kept):
             options["descriptors"] = tuple(torch.as_tensor(f) for f in kept)
             options.setdefault("descriptor_weight", weight)
+            options.setdefault("descriptor_levels",
+                               getattr(config, "dense_descriptor_levels", False))
     samples = torch.as_tensor(np.asarray(result.source_samples, dtype=np.int64), device=device)
     matches = torch.as_tensor(np.asarray(result.matches, dtype=np.int64), device=device)
     dense = dense_correspondence(

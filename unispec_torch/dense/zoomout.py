@@ -10,7 +10,8 @@ source, ``Pi Phi_t ~= Phi_s C`` for the pull-back matrix ``Pi`` of a point map `
   (:mod:`~unispec_torch.dense.neighbors`);
 - :func:`zoomout` alternates the two from ``C_k`` up to the final size, ``step`` eigenpairs
   at a time, on area-weighted vertex subsets, optionally bidirectional, with an exact or
-  Sinkhorn assignment on the first level and guided by landmarks.
+  Sinkhorn assignment on the first level, guided by landmarks, and optionally by per-vertex
+  descriptors (learned features) that join each level's search.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from torch import Tensor
 from unispec_torch._checks import check_choice
 from unispec_torch.dense._checks import (
     _check_basis,
+    _check_descriptors,
     _check_indices,
     _check_size,
     _check_weights,
@@ -113,6 +115,8 @@ def zoomout(
     landmark_weight: float = 0.5,
     landmark_time: float = 1.0,
     landmark_release: float = 1.0,
+    descriptors: tuple | None = None,
+    descriptor_weight: float = 1.0,
     max_block: int = MAX_BLOCK,
 ) -> Tensor:
     """Spectral upsampling (ZoomOut): ``C_k -> point map -> C_{k+step}`` up to ``final_size``.
@@ -149,6 +153,17 @@ def zoomout(
         landmark_release: the guidance fades linearly from full weight at ``k0`` to zero at
             ``k0 + landmark_release (final_size - k0)`` (the fine levels are plain ZoomOut:
             noisy matches would otherwise pull the fine map towards their errors).
+        descriptors: optional per-vertex descriptors ``(D_s [N_s, C], D_t [N_t, C])``
+            (float; each row divided by its norm here), appended to every level's search
+            coordinates: ``[Phi_s C, s D_s]`` against ``[Phi_t, s D_t]`` with
+            ``s = descriptor_weight * e / f``, ``e`` and ``f`` the median spectral and
+            descriptor mismatches along the previous level's map (on the first level, and
+            after a coarse assignment, the level's own spectral nearest-neighbour map): the
+            levels then cannot slide away from what the descriptors tell apart. The landmark
+            kernels (``landmarks``) are scaled against these joint coordinates, so with
+            descriptors they weigh more than without (the shipped ``learned`` preset was
+            measured so, docs/results.md, "Learned features").
+        descriptor_weight: ``descriptor_weight`` above (finite, > 0).
 
     Returns:
         float ``[final_size, final_size]``.
@@ -198,12 +213,25 @@ def zoomout(
             final_size,
         )
     phi_s, phi_t = evecs_s[sub_s], evecs_t[sub_t]
+    if descriptors is not None:
+        (d_s, d_t), descriptor_weight = _check_descriptors(
+            descriptors, descriptor_weight, evecs_s, evecs_t
+        )
+        d_s, d_t = d_s[sub_s], d_t[sub_t]
     C = functional_map
     k = k0
     first = True
+    forward = None  # the previous level's source -> target map (scales the descriptors)
     while True:
         query = phi_s[:, :k] @ C
         reference = phi_t[:, :k]
+        if descriptors is not None:
+            if forward is None:
+                forward = _nearest_neighbor(query, reference, max_block=max_block)
+            scale = descriptor_weight * typical_mismatch(query - reference[forward]) \
+                / typical_mismatch(d_s - d_t[forward])
+            query = torch.cat([query, scale * d_s], 1)
+            reference = torch.cat([reference, scale * d_t], 1)
         fade = 0.0
         if guide is not None:  # full weight at k0, zero from k0 + release (K - k0) on
             fade = 1.0 - (k - k0) / max((final_size - k0) * landmark_release, 1e-12)
@@ -219,6 +247,7 @@ def zoomout(
                 from unispec_torch.functional import hard_assignment
 
                 _, index = hard_assignment(cost)
+                forward = None  # the next level scales on its own spectral map
                 ok = index[0] >= 0
                 src, tgt = torch.nonzero(ok).flatten(), index[0][ok]
                 w = None
@@ -226,6 +255,7 @@ def zoomout(
                 from unispec_torch.functional import sinkhorn
 
                 plan = sinkhorn(cost, temperature=sinkhorn_temperature)[0]
+                forward = None
                 # keep the plan's support above 1% of each row's mass: a weighted fit
                 keep = plan > 0.01 * plan.amax(1, keepdim=True)
                 src, tgt = keep.nonzero(as_tuple=True)
@@ -239,6 +269,7 @@ def zoomout(
                 tgt = torch.cat([tgt, torch.arange(phi_t.shape[0], device=device)])
             else:
                 tgt = _nearest_neighbor(query, reference, max_block=max_block)
+            forward = tgt[: phi_s.shape[0]]
         first = False
         C = _pointwise_functional_map(phi_s[:, :new], phi_t[:, :new], src, tgt, w)
         if orthogonal:
@@ -246,6 +277,16 @@ def zoomout(
         if k == final_size:
             return C
         k = new
+
+
+def typical_mismatch(difference: Tensor) -> Tensor:
+    """Scalar: the median row norm of ``difference [N, D]``; the mean where more than half
+    are exact; 1 where all are."""
+    mismatch = difference.norm(dim=1)
+    value = mismatch.median()
+    if not value > 0:
+        value = mismatch.mean()
+    return value if value > 0 else torch.ones_like(value)
 
 
 def _nearest_orthogonal(C: Tensor) -> Tensor:

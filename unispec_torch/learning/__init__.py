@@ -5,7 +5,8 @@
 - :mod:`~unispec_torch.learning.diffusion_net`: DiffusionNet with spatial gradient features;
 - :mod:`~unispec_torch.learning.descriptors`: WKS and augmented XYZ inputs;
 - :mod:`~unispec_torch.learning.shapes`: per-shape preprocessing and the padded batch;
-- :mod:`~unispec_torch.learning.losses`: supervised / unsupervised losses on the soft map;
+- :mod:`~unispec_torch.learning.losses`: supervised / unsupervised losses on the soft map, and
+  the per-vertex point loss;
 - :mod:`~unispec_torch.learning.model`: features -> USE layer, checkpoints, the features of
   one mesh for the matcher (:func:`learned_features`);
 - :mod:`~unispec_torch.learning.evaluation`, :mod:`~unispec_torch.learning.training`: the
@@ -18,7 +19,7 @@ from unispec_torch.learning.gradient_operators import (
     batch_gradient_operators,
     gradient_operators,
 )
-from unispec_torch.learning.losses import distortion_loss, supervised_loss
+from unispec_torch.learning.losses import distortion_loss, point_supervised_loss, supervised_loss
 from unispec_torch.learning.model import (
     LearnedCorrespondence,
     learned_features,
@@ -41,6 +42,7 @@ __all__ = [
     "gradient_operators",
     "batch_gradient_operators",
     "supervised_loss",
+    "point_supervised_loss",
     "distortion_loss",
     "LearnedCorrespondence",
     "learned_features",

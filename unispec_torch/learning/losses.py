@@ -13,6 +13,13 @@ ablation's feature softmax), normalise its rows to distributions over the target
   ``mean_{i,k} |d_S(s_i, s_k) - (P~ D_T P~^T)_ik| / sqrt(A_S)``: an isometry keeps geodesic
   distances. It is blind to the left-right mirror (a mirror is an isometry too).
 
+:func:`point_supervised_loss` works one level finer, on per-vertex features: the soft map of
+``R`` ground-truth points of the source onto *every* target vertex, ``P = softmax_v(cos(f_S(x_r),
+f_T(v)) / tau)``, and its expected geodesic error ``mean_r sum_v P_rv d_T(y_r, v) / sqrt(A_T)``
+with ``y_r`` the true image of ``x_r``. The sample-level losses see the 200 target samples
+only (a map is right when its mass sits on the sample nearest the truth, up to a sample
+spacing); this one is scored as the collection metric scores the nearest-neighbour map.
+
 Example:
     >>> from unispec_torch.mesh.synthetic import synthetic_pair
     >>> from unispec_torch.learning.shapes import collate_shapes, prepare_shape
@@ -27,11 +34,18 @@ from __future__ import annotations
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 from torch import Tensor
 
 from unispec_torch.errors import TensorError
 
-__all__ = ["ground_truth_indices", "supervised_loss", "distortion_loss", "check_soft"]
+__all__ = [
+    "ground_truth_indices",
+    "supervised_loss",
+    "distortion_loss",
+    "point_supervised_loss",
+    "check_soft",
+]
 
 
 def check_soft(soft, source, target, name: str = "soft") -> None:
@@ -126,3 +140,57 @@ def distortion_loss(soft: Tensor, source, target) -> Tensor:
     pair_mask = source.sample_mask.unsqueeze(2) & source.sample_mask.unsqueeze(1)
     diff = (source.sample_dist - pulled).abs() / _sqrt_area(source).view(-1, 1, 1)
     return (diff * pair_mask).sum() / pair_mask.sum().clamp_min(1)
+
+
+def point_supervised_loss(features_s: Tensor, features_t: Tensor, points_s: Tensor,
+                          truth_dist: Tensor, *, mask_t: Tensor | None = None,
+                          scale: Tensor | None = None, temperature: float = 0.07) -> Tensor:
+    """Expected geodesic error of the per-vertex soft map (module docstring): a scalar.
+
+    Args:
+        features_s: float ``[B, N_s, C]`` per-vertex source features; features_t: float
+            ``[B, N_t, C]``.
+        points_s: long ``[B, R]`` source vertices (``0 <= p < N_s``, no ``-1``: draw only
+            points known on both shapes) with a known true image, ``R >= 1``.
+        truth_dist: float ``[B, R, N_t]`` geodesic distance on the target from the true image
+            of each point to every target vertex (padding columns are masked by ``mask_t``).
+        mask_t: bool ``[B, N_t]`` real target vertices (default: all).
+        scale: float ``[B]`` > 0 normaliser, e.g. ``sqrt`` of the target area (default 1).
+        temperature: of the cosine softmax (finite, > 0).
+    """
+    if features_s.dim() != 3 or features_t.dim() != 3 or features_s.shape[0] != \
+            features_t.shape[0] or features_s.shape[2] != features_t.shape[2]:
+        raise TensorError(f"features_s [B, N_s, C] and features_t [B, N_t, C] expected, got "
+                          f"{list(features_s.shape)} / {list(features_t.shape)}")
+    B, N_t = features_t.shape[:2]
+    if points_s.dim() != 2 or points_s.shape[0] != B or points_s.dtype != torch.long:
+        raise TensorError(f"points_s must be long [B, R] with B = {B}, got "
+                          f"{points_s.dtype} {list(points_s.shape)}")
+    R = points_s.shape[1]
+    if truth_dist.shape != (B, R, N_t):
+        raise TensorError(f"truth_dist must be [B, R, N_t] = [{B}, {R}, {N_t}], got "
+                          f"{list(truth_dist.shape)}")
+    if R == 0:
+        raise TensorError("points_s holds no point (R = 0)")
+    if int(points_s.min()) < 0 or int(points_s.max()) >= features_s.shape[1]:
+        raise TensorError(f"points_s must lie in [0, {features_s.shape[1]}) (no -1), got "
+                          f"[{int(points_s.min())}, {int(points_s.max())}]")
+    if not (np.isfinite(temperature) and temperature > 0):
+        raise TensorError(f"temperature must be finite and positive, got {temperature}")
+    if mask_t is not None:
+        if mask_t.shape != (B, N_t) or mask_t.dtype != torch.bool:
+            raise TensorError(f"mask_t must be bool [B, N_t] = [{B}, {N_t}], got "
+                              f"{mask_t.dtype} {list(mask_t.shape)}")
+        if not bool(mask_t.any(-1).all()):
+            raise TensorError("mask_t leaves a pair without target vertices")
+    if scale is not None and (scale.shape != (B,) or not bool((scale > 0).all())):
+        raise TensorError(f"scale must be positive [B] = [{B}], got {list(scale.shape)}")
+    index = points_s.unsqueeze(-1).expand(-1, -1, features_s.shape[-1])
+    fs = F.normalize(torch.gather(features_s, 1, index), dim=-1)
+    logits = fs @ F.normalize(features_t, dim=-1).transpose(1, 2) / temperature
+    if mask_t is not None:
+        logits = logits.masked_fill(~mask_t.unsqueeze(1), float("-inf"))
+    expected = (torch.softmax(logits, -1) * truth_dist.to(logits.dtype)).sum(-1)  # [B, R]
+    if scale is not None:
+        expected = expected / scale.to(expected).view(-1, 1)
+    return expected.mean()

@@ -175,13 +175,18 @@ class LearnedCorrespondence(nn.Module):
         return torch.softmax(logits, -1) * source.sample_mask.unsqueeze(-1)
 
     def forward(self, source: ShapeBatch, target: ShapeBatch, *, generator=None,
-                auxiliary: bool = False):
+                auxiliary: bool = False, per_vertex: bool = False):
         """Two batches (pair ``b`` = ``source[b] -> target[b]``) -> correspondence result
         (``.soft [B, n, m]``; ``.index`` with ``hard=True`` in the layer options); with
         ``auxiliary=True`` also the :meth:`feature_softmax` ``[B, n, m]`` of the same
-        features: ``(result, soft)``."""
-        fs = source.gather_samples(self.features(source, generator=generator))
-        ft = target.gather_samples(self.features(target, generator=generator))
+        features: ``(result, soft)``; with ``per_vertex=True`` only the per-vertex features
+        ``([B, N_s, C], [B, N_t, C])`` (for the point loss; through ``forward`` so that a
+        DistributedDataParallel wrapper sees the call)."""
+        vertex_s = self.features(source, generator=generator)
+        vertex_t = self.features(target, generator=generator)
+        if per_vertex:
+            return vertex_s, vertex_t
+        fs, ft = source.gather_samples(vertex_s), target.gather_samples(vertex_t)
         result = self.correspond(fs, ft, source, target)
         if auxiliary:
             return result, self.feature_softmax(fs, ft, source, target)

@@ -24,9 +24,15 @@ import torch
 import torch.distributed as dist
 
 from unispec_torch._checks import check_choice
+from unispec_torch.errors import TensorError
 from unispec_torch.functional import heat_kernel_signature
 from unispec_torch.learning.evaluation import score_features
-from unispec_torch.learning.losses import distortion_loss, ground_truth_indices, supervised_loss
+from unispec_torch.learning.losses import (
+    distortion_loss,
+    ground_truth_indices,
+    point_supervised_loss,
+    supervised_loss,
+)
 from unispec_torch.learning.model import learned_features
 from unispec_torch.learning.shapes import collate_shapes
 from unispec_torch.nn import UnifiedSpectralCorrespondence
@@ -34,6 +40,7 @@ from unispec_torch.nn import UnifiedSpectralCorrespondence
 __all__ = [
     "LOSSES",
     "random_pairs",
+    "point_targets",
     "train_step",
     "hks_features",
     "validate",
@@ -41,7 +48,7 @@ __all__ = [
     "setup_distributed",
 ]
 
-LOSSES = ("supervised", "unsupervised")
+LOSSES = ("supervised", "unsupervised", "points")
 
 
 def random_pairs(names, count: int, rng: np.random.Generator) -> list[tuple[str, str]]:
@@ -54,27 +61,95 @@ def random_pairs(names, count: int, rng: np.random.Generator) -> list[tuple[str,
     return out
 
 
+def point_targets(source, target, tables, num_points: int, rng: np.random.Generator,
+                  *, candidates) -> dict:
+    """Keywords of :func:`~unispec_torch.learning.losses.point_supervised_loss` for the pairs
+    ``source[b] -> target[b]`` of two :class:`~unispec_torch.learning.shapes.ShapeBatch` es.
+
+    Per pair, ``num_points`` template points drawn among ``candidates`` (int template point
+    indices) known on both shapes (when a pair has fewer, every pair of the batch keeps as
+    many as the poorest); their truth distances come from ``tables[b]``, the target's
+    :class:`~unispec_torch.learning.evaluation.DistanceTable` holding rows for its vertices
+    of the candidates.
+
+    Returns:
+        ``{"points_s": long [B, R], "truth_dist": float32 [B, R, N_t], "mask_t": bool
+        [B, N_t], "scale": [B]}`` (``scale`` = sqrt of each target's area).
+    """
+    if isinstance(num_points, bool) or not isinstance(num_points, int) or num_points < 1:
+        raise TensorError(f"num_points must be a positive integer, got {num_points!r}")
+    device = target.mass.device
+    B, N_t = target.mask.shape
+    candidates = np.asarray(candidates, dtype=np.int64)
+    chosen = []
+    for rs, rt in zip(source.records, target.records):
+        if rs.points is None or rt.points is None:
+            raise TensorError(f"{rs.name} -> {rt.name}: the point loss needs template points "
+                              f"(prepare_shape(points=...))")
+        size = min(len(rs.points), len(rt.points))
+        if len(candidates) and (candidates.min() < 0 or candidates.max() >= size):
+            raise TensorError(f"candidates must be template point indices in [0, {size}), got "
+                              f"[{candidates.min()}, {candidates.max()}]")
+        known = candidates[(rs.points[candidates] >= 0) & (rt.points[candidates] >= 0)]
+        if len(known) == 0:
+            raise TensorError(f"{rs.name} and {rt.name} share no template point")
+        chosen.append(rng.choice(known, size=min(num_points, len(known)), replace=False))
+    R = min(len(c) for c in chosen)
+    points = np.zeros((B, R), dtype=np.int64)
+    dist = np.zeros((B, R, N_t), dtype=np.float32)
+    for b, (rs, rt, c) in enumerate(zip(source.records, target.records, chosen)):
+        points[b] = rs.points[c[:R]]
+        dist[b, :, : rt.num_vertices] = tables[b].distances(rt.points[c[:R]])
+    return {"points_s": torch.as_tensor(points, device=device),
+            "truth_dist": torch.as_tensor(dist, device=device), "mask_t": target.mask,
+            "scale": target.mass.sum(-1).sqrt()}
+
+
 def train_step(model, optimizer, records: dict, pairs, *, loss: str = "supervised",
-               auxiliary: float = 0.0, device=None, generator=None) -> tuple[float, float]:
+               auxiliary: float = 0.0, device=None, generator=None, tables=None,
+               num_points: int = 512, candidates=None, rng=None) -> tuple[float, float]:
     """One step on a batch of pairs: ``(loss value, seconds)``.
 
     ``model`` may be wrapped in DistributedDataParallel (its forward is called).
     ``auxiliary > 0`` adds that weight times the same loss on the plain feature softmax of
     the same features (a direct signal next to the one through the USE layer).
+    ``loss="points"`` is :func:`~unispec_torch.learning.losses.point_supervised_loss` in both
+    directions of each pair, on ``num_points`` template points drawn among ``candidates``
+    (:func:`point_targets`, with ``tables`` ``{name: DistanceTable}`` and the numpy generator
+    ``rng``, default seeded 0); it needs no USE layer.
     """
     check_choice(loss, "loss", LOSSES)
     start = time.perf_counter()
     source = collate_shapes([records[s] for s, _ in pairs], device=device)
     target = collate_shapes([records[t] for _, t in pairs], device=device)
     model.train()
-    criterion = supervised_loss if loss == "supervised" else distortion_loss
-    if auxiliary > 0:
-        result, soft = model(source, target, generator=generator, auxiliary=True)
-        value = criterion(result.soft, source, target) + auxiliary * criterion(
-            soft, source, target)
+    if loss == "points":
+        if tables is None or candidates is None:
+            raise TensorError("loss='points' needs tables (a DistanceTable per shape) and "
+                              "candidates (template point indices)")
+        missing = sorted({n for pair in pairs for n in pair if n not in tables})
+        if missing:
+            raise TensorError(f"no distance table for {', '.join(missing)}")
+        if auxiliary > 0:
+            raise TensorError("auxiliary is a term of the USE-layer losses, not of loss='points'")
+        rng = rng if rng is not None else np.random.default_rng(0)
+        fs, ft = model(source, target, generator=generator, per_vertex=True)
+        tau = getattr(model, "module", model).config["softmax_temperature"]
+        forward = point_targets(source, target, [tables[t] for _, t in pairs], num_points, rng,
+                                candidates=candidates)
+        backward = point_targets(target, source, [tables[s] for s, _ in pairs], num_points,
+                                 rng, candidates=candidates)
+        value = 0.5 * (point_supervised_loss(fs, ft, temperature=tau, **forward)
+                       + point_supervised_loss(ft, fs, temperature=tau, **backward))
     else:
-        result = model(source, target, generator=generator)
-        value = criterion(result.soft, source, target)
+        criterion = supervised_loss if loss == "supervised" else distortion_loss
+        if auxiliary > 0:
+            result, soft = model(source, target, generator=generator, auxiliary=True)
+            value = criterion(result.soft, source, target) + auxiliary * criterion(
+                soft, source, target)
+        else:
+            result = model(source, target, generator=generator)
+            value = criterion(result.soft, source, target)
     optimizer.zero_grad(set_to_none=True)
     value.backward()
     optimizer.step()

@@ -120,10 +120,11 @@ class MatcherConfig:
     that leaves the sample-level map is one the finer basis does not fit, as on parts of
     other proportions), ``dense_descriptor_weight`` (with
     ``features="learned"``: the weight of the learned per-vertex features in the dense
-    step's final search, :func:`~unispec_torch.dense.dense_correspondence`; None = spectral
-    only), ``dense_reversed_below`` (samples around which the dense map keeps fewer than this
-    share of the faces' orientation lose their matches and the dense map is computed again,
-    kept when more than ``dense_reversed_share`` of them moved farther than
+    step's searches, :func:`~unispec_torch.dense.dense_correspondence`; None = spectral
+    only), ``dense_descriptor_levels`` (the features also join every ZoomOut level, not only
+    the final search), ``dense_reversed_below`` (samples around which the dense map keeps
+    fewer than this share of the faces' orientation lose their matches and the dense map is
+    computed again, kept when more than ``dense_reversed_share`` of them moved farther than
     ``dense_reversed_moved`` target sample spacings and the map keeps the samples' distances
     better;
     :func:`~unispec_torch.dense.reversed_regions.relandmark_reversed`, neighbourhoods of
@@ -209,7 +210,8 @@ class MatcherConfig:
     dense_auto_ratio: float = 1.1
     dense_auto_above: float = 0.8
     dense_fallback_eigenpairs: int | None = 100
-    dense_descriptor_weight: float | None = 2.0
+    dense_descriptor_weight: float | None = 1.0
+    dense_descriptor_levels: bool = True
     dense_reversed_below: float | None = 0.6
     dense_reversed_radius: float = 1.5
     dense_reversed_moved: float = 3.0
@@ -306,6 +308,7 @@ class MatcherConfig:
             if getattr(self, name) is not None:
                 check_positive_int(getattr(self, name), name)
         check_choice(self.dense_bijective, "dense_bijective", (True, False, "auto"))
+        check_choice(self.dense_descriptor_levels, "dense_descriptor_levels", (True, False))
         if not (np.isfinite(self.dense_auto_ratio) and self.dense_auto_ratio >= 1):
             raise ConfigError(f"dense_auto_ratio must be >= 1, got {self.dense_auto_ratio!r}")
         for name in (
