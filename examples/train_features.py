@@ -242,12 +242,13 @@ def run(rank: int, world: int, args) -> None:
     if rank != 0:
         records = load_records(args, collection, train_names, rank)
     torch.manual_seed(args.seed)
-    model, elapsed = build_model(args).to(device), 0.0
     if args.init is not None:
         model, elapsed = warm_start(args.init, device)
+    else:
+        model, elapsed = build_model(args).to(device), 0.0
+    cache = OperatorCache(args.cache)
     tables, candidates = {}, None
     if args.loss == "points":  # truth distances of the point loss, cached with the records
-        cache = OperatorCache(args.cache)
         if args.point_stride < 1 or not 0 <= args.point_offset < args.point_stride:
             raise SystemExit("--point-stride must be >= 1 and 0 <= --point-offset < it")
         missing = [n for n in train_names if records[n].points is None]
@@ -271,7 +272,6 @@ def run(rank: int, world: int, args) -> None:
             print(f"resumed after epoch {state['epoch']} ({elapsed / 60:.1f} min trained)")
     net = DistributedDataParallel(model) if world > 1 else model
     solvers = {}
-    cache = OperatorCache(args.cache)
 
     def score(pairs, hks=False, scored=model, stride=args.val_stride):
         for _, t in pairs:

@@ -67,7 +67,7 @@ from unispec_torch.dense.neighbors import (
     vertex_neighbors,
 )
 from unispec_torch.dense.precise import precise_map
-from unispec_torch.dense.zoomout import _pointwise_functional_map, typical_mismatch, zoomout
+from unispec_torch.dense.zoomout import _pointwise_functional_map, _with_descriptors, zoomout
 from unispec_torch.errors import ConfigError, TensorError
 from unispec_torch.functional._validation import (
     check_float,
@@ -365,18 +365,6 @@ def dense_correspondence(
         )
         timings["precise"] = time.perf_counter() - clock
     return result
-
-
-def _with_descriptors(query, reference, point_map, descriptors, weight: float):
-    """The final search's coordinates ``[N_s, K + C]``, ``[N_t, K + C]`` with the (checked,
-    row-normalised) descriptors ``[N_s, C]``, ``[N_t, C]`` appended: each part divided by its
-    median mismatch along ``point_map`` (long ``[N_s]``), the descriptors then times
-    ``weight``."""
-    d_s, d_t = descriptors
-    spectral = typical_mismatch(query - reference[point_map])
-    described = typical_mismatch(d_s - d_t[point_map])
-    scale = weight * spectral / described
-    return (torch.cat([query, scale * d_s], 1), torch.cat([reference, scale * d_t], 1))
 
 
 def soft_to_landmarks(

@@ -228,10 +228,9 @@ def zoomout(
         if descriptors is not None:
             if forward is None:
                 forward = _nearest_neighbor(query, reference, max_block=max_block)
-            scale = descriptor_weight * typical_mismatch(query - reference[forward]) \
-                / typical_mismatch(d_s - d_t[forward])
-            query = torch.cat([query, scale * d_s], 1)
-            reference = torch.cat([reference, scale * d_t], 1)
+            query, reference = _with_descriptors(
+                query, reference, forward, (d_s, d_t), descriptor_weight
+            )
         fade = 0.0
         if guide is not None:  # full weight at k0, zero from k0 + release (K - k0) on
             fade = 1.0 - (k - k0) / max((final_size - k0) * landmark_release, 1e-12)
@@ -279,7 +278,19 @@ def zoomout(
         k = new
 
 
-def typical_mismatch(difference: Tensor) -> Tensor:
+def _with_descriptors(query, reference, point_map, descriptors, weight: float):
+    """Search coordinates ``[N_s, K + C]``, ``[N_t, K + C]``: ``query`` / ``reference`` with
+    the (checked, row-normalised) descriptors ``[N_s, C]``, ``[N_t, C]`` appended, each part
+    divided by its median mismatch along ``point_map`` (long ``[N_s]``), the descriptors then
+    times ``weight`` (the ZoomOut levels and the final search of ``dense_correspondence``)."""
+    d_s, d_t = descriptors
+    spectral = _typical_mismatch(query - reference[point_map])
+    described = _typical_mismatch(d_s - d_t[point_map])
+    scale = weight * spectral / described
+    return (torch.cat([query, scale * d_s], 1), torch.cat([reference, scale * d_t], 1))
+
+
+def _typical_mismatch(difference: Tensor) -> Tensor:
     """Scalar: the median row norm of ``difference [N, D]``; the mean where more than half
     are exact; 1 where all are."""
     mismatch = difference.norm(dim=1)

@@ -44,6 +44,7 @@ __all__ = [
     "supervised_loss",
     "distortion_loss",
     "point_supervised_loss",
+    "cosine_softmax",
     "check_soft",
 ]
 
@@ -142,6 +143,17 @@ def distortion_loss(soft: Tensor, source, target) -> Tensor:
     return (diff * pair_mask).sum() / pair_mask.sum().clamp_min(1)
 
 
+def cosine_softmax(features_s: Tensor, features_t: Tensor, temperature: float,
+                   mask_t: Tensor | None = None) -> Tensor:
+    """Row softmax of cosine similarities / ``temperature``: ``[B, n, m]`` from features
+    ``[B, n, C]`` and ``[B, m, C]``; columns outside the bool ``mask_t [B, m]`` get 0."""
+    logits = F.normalize(features_s, dim=-1) @ F.normalize(features_t, dim=-1).transpose(1, 2)
+    logits = logits / temperature
+    if mask_t is not None:
+        logits = logits.masked_fill(~mask_t.unsqueeze(1), float("-inf"))
+    return torch.softmax(logits, -1)
+
+
 def point_supervised_loss(features_s: Tensor, features_t: Tensor, points_s: Tensor,
                           truth_dist: Tensor, *, mask_t: Tensor | None = None,
                           scale: Tensor | None = None, temperature: float = 0.07) -> Tensor:
@@ -186,11 +198,8 @@ def point_supervised_loss(features_s: Tensor, features_t: Tensor, points_s: Tens
     if scale is not None and (scale.shape != (B,) or not bool((scale > 0).all())):
         raise TensorError(f"scale must be positive [B] = [{B}], got {list(scale.shape)}")
     index = points_s.unsqueeze(-1).expand(-1, -1, features_s.shape[-1])
-    fs = F.normalize(torch.gather(features_s, 1, index), dim=-1)
-    logits = fs @ F.normalize(features_t, dim=-1).transpose(1, 2) / temperature
-    if mask_t is not None:
-        logits = logits.masked_fill(~mask_t.unsqueeze(1), float("-inf"))
-    expected = (torch.softmax(logits, -1) * truth_dist.to(logits.dtype)).sum(-1)  # [B, R]
+    soft = cosine_softmax(torch.gather(features_s, 1, index), features_t, temperature, mask_t)
+    expected = (soft * truth_dist.to(soft.dtype)).sum(-1)  # [B, R]
     if scale is not None:
         expected = expected / scale.to(expected).view(-1, 1)
     return expected.mean()

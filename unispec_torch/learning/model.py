@@ -30,7 +30,6 @@ from __future__ import annotations
 from pathlib import Path
 
 import torch
-import torch.nn.functional as F
 from torch import Tensor, nn
 
 from unispec_torch._checks import check_choice
@@ -41,6 +40,7 @@ from unispec_torch.learning.descriptors import (
     wave_kernel_signature,
 )
 from unispec_torch.learning.diffusion_net import DiffusionNet
+from unispec_torch.learning.losses import cosine_softmax
 from unispec_torch.learning.shapes import ShapeBatch, collate_shapes, prepare_shape
 from unispec_torch.nn import UnifiedSpectralCorrespondence
 
@@ -169,10 +169,9 @@ class LearnedCorrespondence(nn.Module):
                         target: ShapeBatch) -> Tensor:
         """The ablation's soft map ``[B, n, m]``: row softmax of cosine similarities /
         ``softmax_temperature`` (0 on padding)."""
-        fs, ft = F.normalize(features_s, dim=-1), F.normalize(features_t, dim=-1)
-        logits = fs @ ft.transpose(1, 2) / self.config["softmax_temperature"]
-        logits = logits.masked_fill(~target.sample_mask.unsqueeze(1), float("-inf"))
-        return torch.softmax(logits, -1) * source.sample_mask.unsqueeze(-1)
+        soft = cosine_softmax(features_s, features_t, self.config["softmax_temperature"],
+                              target.sample_mask)
+        return soft * source.sample_mask.unsqueeze(-1)
 
     def forward(self, source: ShapeBatch, target: ShapeBatch, *, generator=None,
                 auxiliary: bool = False, per_vertex: bool = False):
