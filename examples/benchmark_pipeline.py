@@ -15,7 +15,8 @@ ZoomOut ``step=2``: the dense path before the speed work of docs/results.md, "Sp
 ``dense100`` (the dense step on 100 eigenpairs, the default before the tenth session),
 ``subset4000`` (ZoomOut on 4000-vertex subsets, the default before the eleventh), ``noscreen``
 (the reversed-region recomputation made in full, without the cheap screen of the fourteenth
-session) and ``cli``
+session), ``spectral`` (the dense step without the learned features, the default before the
+sixteenth session) and ``cli``
 (what ``match --dense`` runs: ``prepare_workers=2`` and ``prepare_dense``, the dense basis
 solved in the two workers).
 
@@ -41,8 +42,8 @@ CASES = {
     "faust": ("faust_r/tr_reg_000.off", "faust_r/tr_reg_001.off", True),
     "michael": ("tosca/michael1.off", "tosca/michael2.off", False),
 }
-STAGES = ("load", "operators", "sampling", "signatures", "dense operators", "anchors",
-          "correspondence", "refinement", "second_opinion")
+STAGES = ("load", "operators", "sampling", "signatures", "dense operators", "dense features",
+          "anchors", "correspondence", "refinement", "second_opinion")
 
 
 def _floor(paths) -> float:
@@ -92,6 +93,7 @@ def _run_case(case: str, variant: str) -> dict:
         "cli": {"prepare_workers": 2, "prepare_dense": dense},
         "subset4000": {},
         "noscreen": {"dense_reversed_screen_eigenpairs": None},
+        "spectral": {"dense_descriptors": None},
     }[variant]
     # the dense step's options of the variants that time an earlier dense step
     dense_options = {"before": {"step": 2}, "subset4000": {"num_subset": 4000}}.get(variant, {})
@@ -118,7 +120,7 @@ def _parse() -> argparse.Namespace:
         nargs="+",
         default=["now"],
         choices=["now", "batched", "parallel", "fast", "before", "dense100", "cli", "subset4000",
-                 "noscreen"],
+                 "noscreen", "spectral"],
     )
     parser.add_argument("--repeats", type=int, default=3, help="runs per case and variant")
     parser.add_argument("--threads", type=int, default=1, help="torch and BLAS threads")

@@ -426,7 +426,17 @@ def add_arguments(sub) -> None:
         "else every pair that shares a ground truth)",
     )
     b.add_argument("--preset", default="default", choices=["default", "paper", "learned"])
-    b.add_argument("--weights", default=None, help="learned-feature checkpoint (--preset learned)")
+    b.add_argument(
+        "--weights",
+        default=None,
+        help="learned-feature checkpoint (--preset learned, and the dense step of every preset "
+        "but paper)",
+    )
+    b.add_argument(
+        "--spectral-dense",
+        action="store_true",
+        help="the dense step on the spectral coordinates only (dense_descriptors=None)",
+    )
     b.add_argument("--every", type=int, default=1, help="keep every K-th pair")
     b.add_argument("--workers", type=int, default=1, help="processes (one thread each)")
     b.add_argument("--output", "-o", default="results.csv", help="per-pair CSV (resumable)")
@@ -450,6 +460,8 @@ def run_command(args) -> int:
     overrides = {} if args.num_samples is None else {"num_samples": args.num_samples}
     if args.weights is not None:
         overrides["weights"] = str(args.weights)
+    if args.spectral_dense:
+        overrides["dense_descriptors"] = None
     rows, curves = run_benchmark(
         collection,
         args.output,

@@ -60,8 +60,8 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument(
         "--weights",
         default=None,
-        help="checkpoint of the learned features "
-        "(--preset learned; default the shipped FAUST_r DiffusionNet)",
+        help="checkpoint of the learned features (--preset learned, and the dense step of "
+        "every preset but paper; default the shipped FAUST_r DiffusionNet)",
     )
     m.add_argument("--device", default="cpu")
     m.add_argument(
@@ -83,6 +83,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     m.add_argument("--plot", default=None, help="picture of the matches (+ *_curves.png)")
     m.add_argument("--dense", action="store_true", help="also write a dense vertex map")
+    m.add_argument(
+        "--spectral-dense",
+        action="store_true",
+        help="the dense map on the spectral coordinates only (dense_descriptors=None)",
+    )
     d = sub.add_parser("demo", help="match the embedded synthetic pair and draw it")
     d.add_argument("--output", "-o", default="unispec_demo", help="output folder")
     d.add_argument("--num-samples", type=int, default=120)
@@ -243,6 +248,7 @@ def _run_match(args) -> int:
         prepare_workers=2 if (os.cpu_count() or 1) >= 2 else 1,
         prepare_dense=bool(args.dense),  # the dense basis on those two cores too
         **({"weights": args.weights} if args.weights is not None else {}),
+        **({"dense_descriptors": None} if args.spectral_dense else {}),
     )
     source = load_mesh(args.source)
     target = load_mesh(args.target)

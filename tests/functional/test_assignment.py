@@ -64,6 +64,36 @@ def test_sinkhorn_numpy_scaling_equals_the_torch_loop(dtype):
         torch.testing.assert_close(x, y, rtol=1e-5 if dtype == torch.float32 else 1e-12, atol=0)
 
 
+@pytest.mark.parametrize("dtype, temperature", [(torch.float32, 0.01), (torch.float64, 0.01)])
+def test_sinkhorn_kernel_absorbed_by_products_equals_the_rebuilt_kernel(monkeypatch, dtype,
+                                                                         temperature):
+    # between exact rebuilds the kernel takes each block's factors by multiplication: the
+    # plan is the one of rebuilding it by exp every block, up to rounding
+    from unispec_torch.functional import assignment
+
+    rng = np.random.default_rng(4)
+    cost = torch.tensor(rng.uniform(0, 1, (3, 40, 40)) ** 2, dtype=dtype)
+    absorbed = F.sinkhorn(cost, temperature=temperature, max_iter=200)
+    monkeypatch.setattr(assignment, "KERNEL_DRIFT", 0.0)  # rebuild before every block
+    rebuilt = F.sinkhorn(cost, temperature=temperature, max_iter=200)
+    assert not torch.equal(absorbed, rebuilt)  # the products did run
+    tol = 1e-5 if dtype == torch.float32 else 1e-10
+    torch.testing.assert_close(absorbed, rebuilt, rtol=0, atol=tol)
+    # when a pair's kernel is rebuilt is its own affair: alone, padded into a batch beside a
+    # pair that converges at another pace, the same plan
+    sharp = torch.tensor(rng.uniform(0, 1, (30, 35)) ** 4, dtype=dtype)
+    monkeypatch.setattr(assignment, "KERNEL_DRIFT", 1.0)
+    alone = F.sinkhorn(cost[:1], temperature=temperature, max_iter=200)[0]
+    batch, mask_s, mask_t = torch.zeros(2, 40, 40, dtype=dtype), torch.ones(2, 40, dtype=bool), \
+        torch.ones(2, 40, dtype=bool)
+    batch[0], batch[1, :30, :35] = cost[0], sharp
+    mask_s[1, 30:], mask_t[1, 35:] = False, False
+    together = F.sinkhorn(batch, mask_s=mask_s, mask_t=mask_t, temperature=temperature,
+                          max_iter=200)
+    torch.testing.assert_close(together[0], alone, rtol=0, atol=tol / 10)
+    assert together[1, 30:].abs().max() == 0 and together[1, :, 35:].abs().max() == 0
+
+
 @pytest.mark.parametrize("n,m", [(6, 6), (5, 9), (9, 5)])
 def test_sinkhorn_marginals_paper_rule(n, m):
     rng = np.random.default_rng(2)

@@ -127,8 +127,8 @@ def test_learned_preset_runs_the_shipped_features():
 
 def test_learned_features_join_the_dense_search(monkeypatch):
     """The dense step of the learned preset searches the spectral coordinates and the learned
-    features together (``dense_descriptor_weight``); None leaves it spectral only, and the HKS
-    preset keeps no per-vertex features."""
+    features together (``dense_descriptor_weight``); None leaves it spectral only, and an HKS
+    preparation computes no per-vertex features (the dense step does, on demand)."""
     from unispec_torch.dense import dense_from_match
     from unispec_torch.matching import ShapeMatcher
     from unispec_torch.mesh.synthetic import synthetic_pair
@@ -170,11 +170,67 @@ def test_learned_features_join_the_dense_search(monkeypatch):
     result.config = replace(result.config, dense_descriptor_levels=False)
     dense_from_match(result)
     assert levels == [True, True, False]
-    # shapes prepared with learned features, matched under an HKS config: spectral only
-    result.config = replace(result.config, features="hks")
+    # dense_descriptors=None: spectral only, whatever the prepared shapes carry
+    result.config = replace(result.config, features="hks", dense_descriptors=None)
     seen.clear()
     dense_from_match(result)
     assert seen == [(None, None)]
+
+
+def test_hks_matches_get_learned_features_for_the_dense_step_only(monkeypatch, tmp_path):
+    """``dense_descriptors="learned"`` (the default): an HKS match's dense step computes the
+    learned features once per prepared shape and searches with them; the sample-level
+    stages never see them. ``prepare_dense`` computes them in stage 1; ``paper`` has none."""
+    from unispec_torch.dense import dense_from_match
+    from unispec_torch.matching import ShapeMatcher
+    from unispec_torch.matching import prepare as prepare_module
+    from unispec_torch.mesh.synthetic import synthetic_pair
+
+    pair = synthetic_pair(1, resolution=1)
+    matcher = ShapeMatcher(num_samples=60, dense_reversed_below=None, dense_bijective=True)
+    source, target = (matcher.prepare(mesh) for mesh in pair)
+    assert source.vertex_features is None and source.hks.shape[1] == 16  # HKS samples
+    result = matcher.match(source, target)
+    calls = []
+    real = prepare_module._learned_features
+    monkeypatch.setattr(prepare_module, "_learned_features",
+                        lambda mesh, cfg: calls.append(mesh) or real(mesh, cfg))
+    fused = dense_from_match(result)
+    assert len(calls) == 2  # once per shape
+    assert source.vertex_features.shape == (source.mesh.num_vertices, 64)
+    assert np.array_equal(dense_from_match(result), fused) and len(calls) == 2  # kept
+    spectral = dense_from_match(result, descriptors=None)
+    assert not np.array_equal(fused, spectral)
+    errors = [np.linalg.norm(pair[1].vertices[m] - pair[1].vertices, axis=1).mean()
+              / np.sqrt(pair[1].area) for m in (fused, spectral)]
+    assert errors[0] < 0.02 and errors[0] < 1.5 * errors[1]
+    # no weight: no features at all
+    result.config = replace(result.config, dense_descriptor_weight=None)
+    assert np.array_equal(dense_from_match(result), spectral) and len(calls) == 2
+    # another checkpoint: its own features, the prepared shape keeps the first ones
+    import shutil
+
+    from unispec_torch.learning import pretrained_path
+
+    other = shutil.copy(pretrained_path(), tmp_path / "copy.pt")
+    kept = source.vertex_features
+    result.config = replace(result.config, dense_descriptor_weight=0.5, weights=str(other))
+    assert np.array_equal(dense_from_match(result), fused) and len(calls) == 4
+    assert source.vertex_features is kept and source.features_weights is None
+    dense_from_match(result)
+    assert len(calls) == 4  # kept on the result
+    # prepare_dense: computed in stage 1, so the dense step computes none
+    staged_matcher = ShapeMatcher(num_samples=60, prepare_dense=True, dense_reversed_below=None,
+                                  dense_bijective=True)
+    staged = staged_matcher.prepare(pair[0])
+    assert len(calls) == 5 and staged.vertex_features.shape == (staged.mesh.num_vertices, 64)
+    assert "dense features" in staged.timings and staged.hks.shape[1] == 16
+    dense_from_match(staged_matcher.match(staged, staged))
+    assert len(calls) == 5
+    assert ShapeMatcher("paper", num_samples=60, prepare_dense=True).prepare(
+        pair[0]).vertex_features is None
+    with pytest.raises(ConfigError, match="dense_descriptors"):
+        ShapeMatcher(dense_descriptors="hks")
 
 
 @pytest.mark.parametrize(

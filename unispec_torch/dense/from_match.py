@@ -81,10 +81,12 @@ def dense_from_match(
     straying two-way map sends that whole choice to the smaller basis (a neck twice as long:
     9.30 on 200 eigenpairs, 4.85 on 100, x100). A two-way map must cover the target evenly:
     when a part is twice as long on the target (a neck), it pulls the source's neighbourhood
-    into it (docs/results.md, "Non-isometric pairs"). With learned features
-    (``features="learned"``) the prepared shapes keep them per vertex, and they join the
-    ZoomOut levels (``dense_descriptor_levels``) and the final search at the config's
-    ``dense_descriptor_weight`` (``descriptors`` of :func:`dense_correspondence`). Where the
+    into it (docs/results.md, "Non-isometric pairs"). With
+    ``dense_descriptors="learned"`` (the default) the learned per-vertex features of the
+    config's ``weights`` (the prepared shapes' own with ``features="learned"``, else computed
+    here once per shape) join the ZoomOut levels (``dense_descriptor_levels``) and the final
+    search at the config's ``dense_descriptor_weight`` (``descriptors`` of
+    :func:`dense_correspondence`). Where the
     map reverses the surface's orientation around some samples (a leg on the wrong side),
     their matches are released and the map computed again
     (:func:`~unispec_torch.dense.reversed_regions.relandmark_reversed`, the config's
@@ -257,13 +259,12 @@ def _dense_map(
         options.setdefault("final_size", eigenpairs)
     if device is None:
         device = getattr(config, "device", None) or "cpu"
-    if "descriptors" not in options:  # learned features join the final search
+    if "descriptors" not in options:  # learned features join the searches
         weight = getattr(config, "dense_descriptor_weight", None)
-        kept = [getattr(getattr(result, side, None), "vertex_features", None)
-                for side in ("source", "target")]
-        learned = getattr(config, "features", None) == "learned"
-        if learned and weight is not None and all(f is not None for f in kept):
-            options["descriptors"] = tuple(torch.as_tensor(f) for f in kept)
+        if getattr(config, "dense_descriptors", None) == "learned" and weight is not None:
+            options["descriptors"] = tuple(
+                torch.as_tensor(_vertex_features(result, side)) for side in ("source", "target")
+            )
             options.setdefault("descriptor_weight", weight)
             options.setdefault("descriptor_levels",
                                getattr(config, "dense_descriptor_levels", False))
@@ -382,6 +383,33 @@ def dense_map_doubts(result, point_map, where=None) -> tuple[float, list[str]]:
             f"map (above {threshold:g}): compare it with coarse_from_match(result)"
         )
     return stray, reasons
+
+
+def _vertex_features(result, side: str) -> np.ndarray:
+    """float32 ``[N, C]`` learned features of the result's ``side`` mesh for the result's
+    ``config.weights``: the prepared shape's when they came from those weights
+    (``features="learned"`` or ``prepare_dense`` computed them in stage 1), else computed once
+    and kept on the prepared shape (or, when it has other ones or there is none, on the
+    result) for the next call."""
+    from unispec_torch.matching.prepare import _learned_features
+
+    weights = getattr(result.config, "weights", None)
+    shape = getattr(result, side, None)
+    kept = getattr(shape, "vertex_features", None)
+    if kept is not None and getattr(shape, "features_weights", weights) == weights:
+        return kept
+    cache = getattr(result, "_dense_features", None)
+    if cache is None:
+        cache = {}
+        with contextlib.suppress(AttributeError):  # a result that takes no new attribute
+            result._dense_features = cache
+    if (side, weights) not in cache:
+        features = _learned_features(getattr(result, f"{side}_mesh"), result.config)
+        if shape is not None and kept is None:
+            shape.vertex_features, shape.features_weights = features, weights
+            return features
+        cache[(side, weights)] = features
+    return cache[(side, weights)]
 
 
 def _operators_of_size(operators, shape, mesh, k: int):

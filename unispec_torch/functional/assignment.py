@@ -78,6 +78,11 @@ def cost_scale(cost: Tensor, mask_s: Tensor, mask_t: Tensor) -> Tensor:
 SINKHORN_WARN_ERROR = 1e-2
 
 
+#: Largest total log factor absorbed into Sinkhorn's kernel by products before it is built
+#: again by ``exp`` (see :func:`_sinkhorn_potentials`).
+KERNEL_DRIFT = 1.0
+
+
 def _log_sum_exp(x: Tensor, dim: int) -> Tensor:
     return torch.logsumexp(x, dim=dim)
 
@@ -97,11 +102,16 @@ def _sinkhorn_potentials(
 
     Stabilised scaling (Schmitzer 2019): one exact log-domain step, then blocks of cheap
     matrix-vector scaling iterations whose factors are absorbed into the log potentials
-    after every block, so the kernel never under- or overflows. (Epsilon scaling was tried
-    and dropped: on embedding costs its warm start converged about 10x slower than this
-    plain start.) Everything is per pair: a pair stops changing once its row marginals are
-    within ``tol``, so a pair gives the same result alone or in any batch. A block that
-    produced a non-finite factor is redone in the log domain.
+    after every block, so the kernel never under- or overflows. A pair's kernel
+    ``K = exp(f + g - C)`` is built again by ``exp`` only when the factors absorbed since it
+    was built moved its entries by more than :data:`KERNEL_DRIFT` on the log scale; otherwise it
+    is multiplied by ``u_i v_j`` (a fifth of the cost; it differs from the exact kernel by a
+    few float roundings and on the entries flushed to 0, which stay below
+    ``e^KERNEL_DRIFT`` times the flush threshold; the plan itself is built from ``f, g``).
+    (Epsilon scaling was tried and dropped: on embedding costs its warm start converged
+    about 10x slower than this plain start.) Everything is per pair: a pair stops changing
+    once its row marginals are within ``tol``, so a pair gives the same result alone or in
+    any batch. A block that produced a non-finite factor is redone in the log domain.
     """
     B = C.shape[0]
     Cm = C.masked_fill(~valid, torch.inf)
@@ -114,10 +124,13 @@ def _sinkhorn_potentials(
     tiny = torch.finfo(C.dtype).tiny
     a_col, b_row = a.unsqueeze(-1), b.unsqueeze(-2)
     done = 1
+    K = torch.add(f.unsqueeze(-1), g.unsqueeze(-2)).sub_(Cm).exp_()
+    # per pair: the log factors absorbed into its kernel since the kernel was last built
+    drift = torch.zeros(B, dtype=C.dtype, device=C.device)
     while done < max_iter and bool(running.any()):
         steps = min(block, max_iter - done)
-        K = torch.add(f.unsqueeze(-1), g.unsqueeze(-2)).sub_(Cm).exp_()
-        K.masked_fill_(K < threshold, 0.0)
+        # K >= 0: zeroes K <= threshold in one pass
+        torch.nn.functional.threshold_(K, threshold, 0.0)
         u, v = _scaling_block(K, a_col, b_row, steps, tiny)
         u = torch.where(row_valid, u.squeeze(-1), 1.0)
         v = torch.where(col_valid, v.squeeze(-1), 1.0)
@@ -137,6 +150,22 @@ def _sinkhorn_potentials(
             row_err = torch.where(bad.view(B, 1), (plan.sum(-1) - a).abs(), row_err)
         f = torch.where(running.view(B, 1), f_new, f)
         g = torch.where(running.view(B, 1), g_new, g)
+        # how far this block moves each pair's kernel entries (log scale): absorbed by products
+        # while the total stays within KERNEL_DRIFT, so the entries flushed to 0 stay below
+        # e^KERNEL_DRIFT times the threshold; rebuilt by exp after large factors (low
+        # temperatures, the first blocks) or a redone block
+        absorb = (running & ~bad).view(B, 1)
+        u_kept, v_kept = torch.where(absorb, u, 1.0), torch.where(absorb, v, 1.0)
+        moved = u_kept.log().abs().amax(-1) + v_kept.log().abs().amax(-1)
+        rebuild = running & (bad | (drift + moved > KERNEL_DRIFT))
+        keep = (~rebuild).view(B, 1)
+        K.mul_(torch.where(keep, u_kept, 1.0).unsqueeze(-1))
+        K.mul_(torch.where(keep, v_kept, 1.0).unsqueeze(-2))
+        drift = torch.where(rebuild, 0.0, drift + moved)
+        if bool(rebuild.any()):
+            index = rebuild.nonzero().flatten()
+            K[index] = torch.add(f[index].unsqueeze(-1), g[index].unsqueeze(-2)).sub_(
+                Cm[index]).exp_()
         running = running & ~(row_err.masked_fill(~row_valid, 0.0).amax(-1) <= tol)
     if max_iter == 1:  # no scaling block ran: the log-domain start is all there is
         plan = torch.exp(f.unsqueeze(-1) + g.unsqueeze(-2) - Cm)
@@ -151,10 +180,10 @@ def _scaling_block(
     ``(u [B, n, 1], v [B, m, 1])`` for ``K [B, n, m]``, ``a_col [B, n, 1]``, ``b_row [B, 1, m]``.
 
     Padded rows/columns of ``K`` are 0, so their factors need no masking inside the loop. On
-    the CPU the loop runs in NumPy on a contiguous ``K^T`` (matrix-vector products without
-    allocations: 0.17 s against torch bmm's 0.28 s for 200 iterations on 32 x 201 x 201 here);
-    elsewhere on torch column vectors, the stride layout that picks bmm's fast kernels.
-    ``numpy`` None: NumPy exactly on the CPU.
+    the CPU the loop runs in NumPy (matrix-vector products without allocations, ``K^T u`` as
+    the row vector ``u^T K``, so no transposed copy: 0.17 s against torch bmm's 0.28 s for
+    200 iterations on 32 x 201 x 201 here); elsewhere on torch column vectors, the stride
+    layout that picks bmm's fast kernels. ``numpy`` None: NumPy exactly on the CPU.
     """
     if not (K.device.type == "cpu" if numpy is None else numpy):
         v = torch.ones_like(b_row).mT
@@ -162,22 +191,23 @@ def _scaling_block(
             u = torch.div(a_col, torch.bmm(K, v).clamp_min_(tiny))
             v = torch.div(b_row, torch.bmm(u.mT, K).clamp_min_(tiny)).mT
         return u, v
-    kernel = K.numpy()
-    transposed = np.ascontiguousarray(kernel.transpose(0, 2, 1))
-    a, b = a_col.numpy(), b_row.mT.contiguous().numpy()
-    u = np.empty(a.shape, dtype=kernel.dtype)
-    v = np.ones(b.shape, dtype=kernel.dtype)
+    kernel = K.contiguous().numpy()
+    a, b = a_col.contiguous().numpy(), b_row.contiguous().numpy()
+    batch = kernel.shape[0]
+    u = np.empty(a.shape, dtype=kernel.dtype)  # [B, n, 1]
+    v = np.ones(b.shape, dtype=kernel.dtype)  # [B, 1, m]
+    u_row, v_col = u.reshape(batch, 1, -1), v.reshape(batch, -1, 1)  # views of the same data
     # errors: checked by the caller; one BLAS thread, as torch's own loop ran (NumPy's pool
     # is not bound by torch.set_num_threads, and 2 cores oversubscribe)
     with single_blas_thread(), np.errstate(over="ignore", divide="ignore", invalid="ignore"):
         for _ in range(steps):
-            np.matmul(kernel, v, out=u)
+            np.matmul(kernel, v_col, out=u)
             np.maximum(u, tiny, out=u)
             np.divide(a, u, out=u)
-            np.matmul(transposed, u, out=v)
+            np.matmul(u_row, kernel, out=v)
             np.maximum(v, tiny, out=v)
             np.divide(b, v, out=v)
-    return torch.from_numpy(u), torch.from_numpy(v)
+    return torch.from_numpy(u), torch.from_numpy(v_col)
 
 
 def _settle_unconverged(plan, log_a, log_b, row_valid, col_valid, unconverged, done, tol):

@@ -32,7 +32,10 @@ class MatcherConfig:
     Signatures: ``features`` (``"hks"``: scaled log-HKS, the paper; ``"learned"``: the
     per-vertex features of a trained :class:`~unispec_torch.learning.LearnedCorrespondence`,
     ``weights`` a checkpoint path, None = the shipped FAUST_r DiffusionNet), used by the
-    anchors and the layers alike, and (every vertex's) by the dense step's final search.
+    anchors and the layers alike. The dense step's searches take the same network's features
+    of every vertex whatever ``features`` says (``dense_descriptors``, below). The ``learned``
+    preset also sets ``dense_descriptor_weight = 1``; ``features="learned"`` alone keeps the
+    default 0.5.
 
     Sampling / operators: ``num_samples`` (n per shape), ``num_eigenpairs``,
     ``hks_num_times``, ``sampling`` (``"fps"`` or ``"importance"``), ``seed``, ``geodesics``
@@ -118,11 +121,13 @@ class MatcherConfig:
     step's basis (``dense_eigenpairs`` unless the call gives another) exceeds
     ``dense_fallback_eigenpairs``, that choice is made on the smaller basis instead: a map
     that leaves the sample-level map is one the finer basis does not fit, as on parts of
-    other proportions), ``dense_descriptor_weight`` (with
-    ``features="learned"``: the weight of the learned per-vertex features in the dense
-    step's searches, :func:`~unispec_torch.dense.dense_correspondence`; None = spectral
-    only), ``dense_descriptor_levels`` (the features also join every ZoomOut level, not only
-    the final search), ``dense_reversed_below`` (samples around which the dense map keeps
+    other proportions), ``dense_descriptors`` (``"learned"``: the learned per-vertex features
+    of ``weights`` join the dense step's searches, whichever ``features`` the sample-level
+    stages use; with ``features="hks"`` they are computed for the dense step, once per
+    prepared shape; None = spectral coordinates only), ``dense_descriptor_weight`` (their
+    weight in those searches, :func:`~unispec_torch.dense.dense_correspondence`; None =
+    spectral only), ``dense_descriptor_levels`` (the features also join every ZoomOut level,
+    not only the final search), ``dense_reversed_below`` (samples around which the dense map keeps
     fewer than this share of the faces' orientation lose their matches and the dense map is
     computed again, kept when more than ``dense_reversed_share`` of them moved farther than
     ``dense_reversed_moved`` target sample spacings and the map keeps the samples' distances
@@ -134,8 +139,9 @@ class MatcherConfig:
     ``dense_reversed_share`` of the released samples moved farther than
     ``dense_reversed_moved`` there; no screen when its basis is not smaller than the dense
     step's, None = never screen), ``prepare_dense`` (compute the
-    ``dense_eigenpairs`` basis in stage 1, inside the ``prepare_workers`` processes, instead
-    of on demand in the dense step: the CLI's ``match --dense``; the same basis either way).
+    ``dense_eigenpairs`` basis, and the learned features of ``dense_descriptors``, in stage 1,
+    inside the ``prepare_workers`` processes, instead of on demand in the dense step: the
+    CLI's ``match --dense``; the same basis and features either way).
 
     Execution: ``device``, ``dtype`` (``"float64"`` or ``"float32"``), ``num_threads``
     (torch intra-op threads; None = leave as is), ``prepare_workers`` (2: the two meshes of a
@@ -210,7 +216,8 @@ class MatcherConfig:
     dense_auto_ratio: float = 1.1
     dense_auto_above: float = 0.8
     dense_fallback_eigenpairs: int | None = 100
-    dense_descriptor_weight: float | None = 1.0
+    dense_descriptors: str | None = "learned"
+    dense_descriptor_weight: float | None = 0.5
     dense_descriptor_levels: bool = True
     dense_reversed_below: float | None = 0.6
     dense_reversed_radius: float = 1.5
@@ -308,6 +315,7 @@ class MatcherConfig:
             if getattr(self, name) is not None:
                 check_positive_int(getattr(self, name), name)
         check_choice(self.dense_bijective, "dense_bijective", (True, False, "auto"))
+        check_choice(self.dense_descriptors, "dense_descriptors", (None, "learned"))
         check_choice(self.dense_descriptor_levels, "dense_descriptor_levels", (True, False))
         if not (np.isfinite(self.dense_auto_ratio) and self.dense_auto_ratio >= 1):
             raise ConfigError(f"dense_auto_ratio must be >= 1, got {self.dense_auto_ratio!r}")
@@ -337,9 +345,10 @@ PRESETS: dict[str, dict] = {
         relaxed_anchors_below=None,
         dense_bijective=True,
         dense_reversed_below=None,
+        dense_descriptors=None,
     ),
     # chosen by measurement (docs/results.md, "Why the defaults"; notes/issue-4.md)
     "default": dict(),
     # the default pipeline on learned features (docs/results.md, "Learned features")
-    "learned": dict(features="learned"),
+    "learned": dict(features="learned", dense_descriptor_weight=1.0),
 }

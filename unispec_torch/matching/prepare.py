@@ -9,8 +9,11 @@ times in ``PreparedShape.timings``):
    (:func:`~unispec_torch.mesh.compute_operators`);
 3. ``sampling``: ``num_samples`` geodesic farthest-point samples started at an extremity, with
    their distance fields ``[n, N]`` (heat method; one prefactored solver per mesh);
-4. ``signatures``: scaled log-HKS at the samples (on the unit-area spectrum) and the
-   orientation frames (:func:`~unispec_torch.matching.orientation.distance_gradients`).
+4. ``signatures``: scaled log-HKS at the samples (on the unit-area spectrum; the learned
+   features with ``features="learned"``) and the orientation frames
+   (:func:`~unispec_torch.matching.orientation.distance_gradients`);
+5. with ``prepare_dense`` only: ``dense features`` (the learned per-vertex features of the
+   dense step, ``dense_descriptors="learned"``) and ``dense operators`` (its eigenbasis).
 
 Nothing relies on vertex order or names: the samples are computed on each mesh alone, so
 :func:`prepare_shapes` can prepare several meshes in forked processes at once.
@@ -117,6 +120,10 @@ def prepare_shape(source, config: MatcherConfig) -> PreparedShape:
                 evals, evecs, num_times=cfg.hks_num_times, scaled=True, log=True
             )[0].numpy()
         frames = distance_gradients(mesh.vertices, mesh.faces, samples, sample_distances)
+    if (vertex_features is None and cfg.prepare_dense and cfg.dense_descriptors == "learned"
+            and cfg.dense_descriptor_weight is not None):
+        with stopwatch(timings, "dense features"):  # for the dense step's searches only
+            vertex_features = _learned_features(mesh, cfg)
     dense_operators = None
     if cfg.prepare_dense and cfg.dense_eigenpairs is not None:
         from unispec_torch.dense.from_match import _operators_of_size  # the dense step's rule
@@ -137,6 +144,7 @@ def prepare_shape(source, config: MatcherConfig) -> PreparedShape:
         timings=timings,
         dense_operators=dense_operators,
         vertex_features=vertex_features,
+        features_weights=cfg.weights if vertex_features is not None else None,
     )
 
 

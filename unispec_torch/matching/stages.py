@@ -50,7 +50,11 @@ class PreparedShape:
             computed in stage 1 when the config's ``prepare_dense`` says so, else on demand
             by :func:`~unispec_torch.dense.dense_from_match` (None until then).
         vertex_features: float32 ``[N, C]`` learned features of every vertex
-            (``features="learned"``; their rows at ``samples`` are ``hks``), or None.
+            (``features="learned"``: their rows at ``samples`` are ``hks``; otherwise those
+            of the dense step, ``dense_descriptors="learned"``, computed in stage 1 with
+            ``prepare_dense`` or on demand by the dense step), or None.
+        features_weights: the checkpoint ``vertex_features`` came from (None: the shipped
+            one); a config with other ``weights`` computes its own.
     """
 
     mesh: object
@@ -65,6 +69,7 @@ class PreparedShape:
     timings: dict = field(default_factory=dict)
     dense_operators: object | None = None
     vertex_features: np.ndarray | None = None
+    features_weights: str | None = None
 
     @property
     def normalized_pairwise(self) -> np.ndarray:
