@@ -194,7 +194,8 @@ def test_hks_matches_get_learned_features_for_the_dense_step_only(monkeypatch, t
     calls = []
     real = prepare_module._learned_features
     monkeypatch.setattr(prepare_module, "_learned_features",
-                        lambda mesh, cfg: calls.append(mesh) or real(mesh, cfg))
+                        lambda mesh, cfg, operators=None: calls.append(mesh) or real(
+                            mesh, cfg, operators))
     fused = dense_from_match(result)
     assert len(calls) == 2  # once per shape
     assert source.vertex_features.shape == (source.mesh.num_vertices, 64)

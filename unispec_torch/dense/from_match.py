@@ -263,7 +263,8 @@ def _dense_map(
         weight = getattr(config, "dense_descriptor_weight", None)
         if getattr(config, "dense_descriptors", None) == "learned" and weight is not None:
             options["descriptors"] = tuple(
-                torch.as_tensor(_vertex_features(result, side)) for side in ("source", "target")
+                torch.as_tensor(_vertex_features(result, side, op))
+                for side, op in zip(("source", "target"), ops)
             )
             options.setdefault("descriptor_weight", weight)
             options.setdefault("descriptor_levels",
@@ -385,12 +386,13 @@ def dense_map_doubts(result, point_map, where=None) -> tuple[float, list[str]]:
     return stray, reasons
 
 
-def _vertex_features(result, side: str) -> np.ndarray:
+def _vertex_features(result, side: str, operators=None) -> np.ndarray:
     """float32 ``[N, C]`` learned features of the result's ``side`` mesh for the result's
     ``config.weights``: the prepared shape's when they came from those weights
     (``features="learned"`` or ``prepare_dense`` computed them in stage 1), else computed once
     and kept on the prepared shape (or, when it has other ones or there is none, on the
-    result) for the next call."""
+    result) for the next call; ``operators`` (the dense step's basis) spare the network its
+    own eigensolve when they hold enough eigenpairs."""
     from unispec_torch.matching.prepare import _learned_features
 
     weights = getattr(result.config, "weights", None)
@@ -404,7 +406,7 @@ def _vertex_features(result, side: str) -> np.ndarray:
         with contextlib.suppress(AttributeError):  # a result that takes no new attribute
             result._dense_features = cache
     if (side, weights) not in cache:
-        features = _learned_features(getattr(result, f"{side}_mesh"), result.config)
+        features = _learned_features(getattr(result, f"{side}_mesh"), result.config, operators)
         if shape is not None and kept is None:
             shape.vertex_features, shape.features_weights = features, weights
             return features

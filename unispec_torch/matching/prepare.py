@@ -120,10 +120,6 @@ def prepare_shape(source, config: MatcherConfig) -> PreparedShape:
                 evals, evecs, num_times=cfg.hks_num_times, scaled=True, log=True
             )[0].numpy()
         frames = distance_gradients(mesh.vertices, mesh.faces, samples, sample_distances)
-    if (vertex_features is None and cfg.prepare_dense and cfg.dense_descriptors == "learned"
-            and cfg.dense_descriptor_weight is not None):
-        with stopwatch(timings, "dense features"):  # for the dense step's searches only
-            vertex_features = _learned_features(mesh, cfg)
     dense_operators = None
     if cfg.prepare_dense and cfg.dense_eigenpairs is not None:
         from unispec_torch.dense.from_match import _operators_of_size  # the dense step's rule
@@ -131,6 +127,10 @@ def prepare_shape(source, config: MatcherConfig) -> PreparedShape:
         with stopwatch(timings, "dense operators"):
             basis = _operators_of_size(operators, None, mesh, cfg.dense_eigenpairs)
         dense_operators = None if basis is operators else basis
+    if (vertex_features is None and cfg.prepare_dense and cfg.dense_descriptors == "learned"
+            and cfg.dense_descriptor_weight is not None):
+        with stopwatch(timings, "dense features"):  # for the dense step's searches only
+            vertex_features = _learned_features(mesh, cfg, dense_operators or operators)
     return PreparedShape(
         mesh=mesh,
         operators=operators,
@@ -151,17 +151,22 @@ def prepare_shape(source, config: MatcherConfig) -> PreparedShape:
 _MODELS: dict = {}
 
 
-def _learned_features(mesh, cfg) -> np.ndarray:
+def _learned_features(mesh, cfg, operators=None) -> np.ndarray:
     """float32 ``[N, C]``: the learned per-vertex features (``cfg.weights``, default the
     shipped FAUST_r DiffusionNet, :mod:`unispec_torch.learning`); their rows at the samples
-    replace the HKS. The network's own eigenbasis (its ``num_eigenpairs``) is computed for
-    it; models are loaded once per process and path."""
+    replace the HKS. The network takes the first ``num_eigenpairs`` of ``operators`` when they
+    hold that many (the dense step's basis: 0.26 s per 5K mesh saved), else it computes its
+    own; models are loaded once per process and path."""
     from unispec_torch.learning import learned_features, load_model
 
     key = (cfg.weights, str(cfg.device))
     if key not in _MODELS:
         _MODELS[key] = load_model(cfg.weights, device=cfg.device)
-    return learned_features(_MODELS[key], mesh, device=cfg.device).float().cpu().numpy()
+    model = _MODELS[key]
+    if operators is not None and len(operators.evals) < model.config["num_eigenpairs"]:
+        operators = None
+    return learned_features(model, mesh, operators=operators,
+                            device=cfg.device).float().cpu().numpy()
 
 
 def prepare_shapes(sources, config: MatcherConfig, *, workers: int = 1) -> list[PreparedShape]:
