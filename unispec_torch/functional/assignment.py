@@ -158,11 +158,9 @@ def _sinkhorn_potentials(
         u_kept, v_kept = torch.where(absorb, u, 1.0), torch.where(absorb, v, 1.0)
         moved = u_kept.log().abs().amax(-1) + v_kept.log().abs().amax(-1)
         rebuild = running & (bad | (drift + moved > KERNEL_DRIFT))
-        keep = (~rebuild).view(B, 1)
-        K.mul_(torch.where(keep, u_kept, 1.0).unsqueeze(-1))
-        K.mul_(torch.where(keep, v_kept, 1.0).unsqueeze(-2))
+        K.mul_(u_kept.unsqueeze(-1)).mul_(v_kept.unsqueeze(-2))
         drift = torch.where(rebuild, 0.0, drift + moved)
-        if bool(rebuild.any()):
+        if bool(rebuild.any()):  # overwrites those pairs' products whole
             index = rebuild.nonzero().flatten()
             K[index] = torch.add(f[index].unsqueeze(-1), g[index].unsqueeze(-2)).sub_(
                 Cm[index]).exp_()
