@@ -128,3 +128,40 @@ def test_demo_writes_a_picture(tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert (tmp_path / "demo.png").stat().st_size > 10_000
     assert "D_avg" in proc.stdout
+
+
+@pytest.mark.parametrize("flag", [[], ["--spectral-dense"]])
+def test_spectral_dense_reaches_the_matcher_and_the_benchmark(pair_files, monkeypatch, flag):
+    # match and benchmark: --spectral-dense is dense_descriptors=None, else the default's
+    import unispec_torch.benchmark as benchmark
+    import unispec_torch.matching as matching
+
+    source, target, _, folder = pair_files
+    configs = []
+
+    class Stop(Exception):
+        pass
+
+    class Spy(matching.ShapeMatcher):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            configs.append(self.config.dense_descriptors)
+            raise Stop
+
+    monkeypatch.setattr(matching, "ShapeMatcher", Spy)
+    with pytest.raises(Stop):
+        main(["match", source, target, "-o", str(folder / "spy.npz"), "--dense", *flag])
+
+    def fake_run(collection, output, *, overrides, **kwargs):
+        configs.append(overrides.get("dense_descriptors", "learned"))
+        raise Stop
+
+    monkeypatch.setattr(benchmark, "run_benchmark", fake_run)
+    collection = folder / "collection"
+    collection.mkdir(exist_ok=True)
+    for name, path in (("animal0.off", source), ("animal1.off", target)):
+        (collection / name).write_bytes(open(path, "rb").read())
+    with pytest.raises(Stop):
+        main(["benchmark", str(collection), "--output", str(folder / "spy.csv"), *flag])
+    expected = None if flag else "learned"
+    assert configs == [expected, expected]

@@ -286,3 +286,31 @@ def test_learned_features_sharpen_a_real_faust_r_dense_map(shared_data):
     assert not result.doubtful, result.quality.reasons
     stray, reasons = dense_map_doubts(result, dense[::-1].copy())
     assert stray > result.config.doubt_dense_stray and reasons, stray
+
+
+@pytest.mark.slow
+def test_learned_features_sharpen_a_real_tosca_r_cat_map(shared_data):
+    """TOSCA_r cat10 -> cat3 (an animal: the features were trained on people): the default's
+    dense map, which searches the learned features beside the spectral coordinates, beats
+    the same match's spectral-only dense map (4.21 -> 3.24 x100 in the collection run,
+    docs/results.md, "Learned features in the default dense step")."""
+    from unispec_torch.data.collection import ShapeCollection
+    from unispec_torch.dense import dense_from_match
+    from unispec_torch.matching import ShapeMatcher
+    from unispec_torch.mesh import GeodesicSolver
+    from unispec_torch.metrics import dense_point_predictions, template_point_errors
+
+    pair = ShapeCollection(shared_data / "tosca_r", pairs=[("cat10", "cat3")])[0]
+    result = ShapeMatcher().match(pair.source_path, pair.target_path)
+    assert result.source.hks.shape[1] == 16  # the sample-level stages keep the HKS
+    points = np.arange(0, pair.num_points, 5)
+    to_s = result.source_mesh.from_input(pair.gt_source[points])
+    to_t = result.target_mesh.from_input(pair.gt_target[points])
+    solver = GeodesicSolver(result.target_mesh)
+
+    def error(point_map):
+        return template_point_errors(solver, dense_point_predictions(to_s, point_map), to_t).mean
+
+    fused = error(dense_from_match(result))
+    spectral = error(dense_from_match(result, descriptors=None))
+    assert fused < 0.036 and fused < 0.9 * spectral, (fused, spectral)
