@@ -253,19 +253,16 @@ def test_runner_up_rule(ours, theirs, expected):
     assert prefer_runner_up(quality(*ours), quality(*theirs), MatcherConfig()) == expected
 
 
-@pytest.mark.slow
-def test_learned_features_sharpen_a_real_faust_r_dense_map(shared_data):
-    """FAUST_r validation pair tr_reg_070 -> 071 (person 7, never trained on): the learned
-    preset's dense map with the features in the final search beats the same match's
-    spectral-only dense map (measured 0.0111 against 0.0126 on every 5th point)."""
+def _real_pair(folder, source, target, preset):
+    """A collection pair matched with ``preset``, and the mean error / sqrt(area) of a dense
+    map on every 5th ground-truth point: ``(result, error(point_map) -> float)``."""
     from unispec_torch.data.collection import ShapeCollection
-    from unispec_torch.dense import dense_from_match, dense_map_doubts
     from unispec_torch.matching import ShapeMatcher
     from unispec_torch.mesh import GeodesicSolver
     from unispec_torch.metrics import dense_point_predictions, template_point_errors
 
-    pair = ShapeCollection(shared_data / "faust_r", pairs=[("tr_reg_070", "tr_reg_071")])[0]
-    matcher = ShapeMatcher("learned")
+    pair = ShapeCollection(folder, pairs=[(source, target)])[0]
+    matcher = ShapeMatcher(preset)
     result = matcher.match(matcher.prepare(pair.source_path), matcher.prepare(pair.target_path))
     points = np.arange(0, pair.num_points, 5)
     to_s = result.source_mesh.from_input(pair.gt_source[points])
@@ -275,6 +272,17 @@ def test_learned_features_sharpen_a_real_faust_r_dense_map(shared_data):
     def error(point_map):
         return template_point_errors(solver, dense_point_predictions(to_s, point_map), to_t).mean
 
+    return result, error
+
+
+@pytest.mark.slow
+def test_learned_features_sharpen_a_real_faust_r_dense_map(shared_data):
+    """FAUST_r validation pair tr_reg_070 -> 071 (person 7, never trained on): the learned
+    preset's dense map with the features in the final search beats the same match's
+    spectral-only dense map (measured 0.0111 against 0.0126 on every 5th point)."""
+    from unispec_torch.dense import dense_from_match, dense_map_doubts
+
+    result, error = _real_pair(shared_data / "faust_r", "tr_reg_070", "tr_reg_071", "learned")
     dense = dense_from_match(result)
     fused = error(dense)
     spectral = error(dense_from_match(result, descriptors=None))
@@ -294,23 +302,10 @@ def test_learned_features_sharpen_a_real_tosca_r_cat_map(shared_data):
     dense map, which searches the learned features beside the spectral coordinates, beats
     the same match's spectral-only dense map (4.21 -> 3.24 x100 in the collection run,
     docs/results.md, "Learned features in the default dense step")."""
-    from unispec_torch.data.collection import ShapeCollection
     from unispec_torch.dense import dense_from_match
-    from unispec_torch.matching import ShapeMatcher
-    from unispec_torch.mesh import GeodesicSolver
-    from unispec_torch.metrics import dense_point_predictions, template_point_errors
 
-    pair = ShapeCollection(shared_data / "tosca_r", pairs=[("cat10", "cat3")])[0]
-    result = ShapeMatcher().match(pair.source_path, pair.target_path)
+    result, error = _real_pair(shared_data / "tosca_r", "cat10", "cat3", "default")
     assert result.source.hks.shape[1] == 16  # the sample-level stages keep the HKS
-    points = np.arange(0, pair.num_points, 5)
-    to_s = result.source_mesh.from_input(pair.gt_source[points])
-    to_t = result.target_mesh.from_input(pair.gt_target[points])
-    solver = GeodesicSolver(result.target_mesh)
-
-    def error(point_map):
-        return template_point_errors(solver, dense_point_predictions(to_s, point_map), to_t).mean
-
     fused = error(dense_from_match(result))
     spectral = error(dense_from_match(result, descriptors=None))
     assert fused < 0.036 and fused < 0.9 * spectral, (fused, spectral)
