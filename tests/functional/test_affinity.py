@@ -241,3 +241,17 @@ def test_singular_threshold_makes_float32_agree_on_camel(shared_data):
     same = (r32[0].argmax(1) == r64[0].argmax(1)).double().mean()
     old_same = (old32[0].argmax(1) == F.slh_orthogonalize(affinity)[0].argmax(1)).double().mean()
     assert same >= 0.99 and same >= old_same  # measured: 1.000 against 0.995
+
+
+@pytest.mark.parametrize("shape", [(40, 40), (30, 45), (45, 30)])
+def test_polar_factor_forward_only_route_matches_the_differentiable_one(shape):
+    # without a gradient the float32 factor comes from NumPy's float64 products, without the
+    # singular triplets; it must equal the route that keeps them, rank-deficient included
+    rng = np.random.default_rng(12)
+    values = [3.0, 2.0, 2.0, 1.0, 1e-3, 1e-7]  # the last one is below the float32 rtol
+    x = torch.tensor(_repeated_singular_values(*shape, rng, values)).float()[None]
+    forward_only = polar_factor(x)
+    with_grad = polar_factor(x.clone().requires_grad_(True))
+    assert forward_only.dtype == torch.float32 and forward_only.shape == x.shape
+    torch.testing.assert_close(forward_only, with_grad.detach(), atol=1e-6, rtol=0)
+    assert abs(float(torch.linalg.matrix_norm(forward_only, "fro") ** 2) - 5) < 1e-4

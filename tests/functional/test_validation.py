@@ -85,3 +85,29 @@ def test_flush_tiny_zeroes_subnormal_range_only(dtype):
     out.sum().backward()
     # exact zeros keep their gradient; flushed entries have none
     assert leaf.grad.tolist() == [1.0, 0.0, 0.0, 1.0, 1.0, 1.0]
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_exp_neg_flushed_equals_flushed_exp(dtype):
+    """The clamp before ``exp`` changes no value: what it clamps is flushed either way,
+    ``+inf`` gives 0, and the gradient of the clamped entries is 0 as before."""
+    from unispec_torch.functional._validation import exp_neg_flushed, flush_tiny
+
+    x = torch.cat([torch.linspace(0.0, 800.0, 4001, dtype=dtype), torch.tensor([torch.inf])])
+    assert torch.equal(exp_neg_flushed(x), flush_tiny(torch.exp(-x)))
+    leaf = x[:-1].clone().requires_grad_(True)
+    exp_neg_flushed(leaf).sum().backward()
+    reference = leaf.detach().clone().requires_grad_(True)
+    flush_tiny(torch.exp(-reference)).sum().backward()
+    assert torch.equal(leaf.grad, reference.grad)
+
+
+def test_pair_mask_if_padded_is_none_without_padding():
+    from unispec_torch.functional._validation import pair_mask, pair_mask_if_padded
+
+    full = torch.ones(2, 3, dtype=torch.bool)
+    assert pair_mask_if_padded(full, full[:, :2]) is None
+    padded = full.clone()
+    padded[1, 2] = False
+    assert torch.equal(pair_mask_if_padded(padded, full), pair_mask(padded, full))
+    assert torch.equal(pair_mask_if_padded(full, padded), pair_mask(full, padded))

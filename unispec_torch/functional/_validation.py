@@ -246,9 +246,29 @@ def flush_tiny(x: Tensor, scale: Tensor | float = 1.0) -> Tensor:
     return x.masked_fill(tiny & (x != 0), 0.0)
 
 
+def exp_neg_flushed(exponent: Tensor) -> Tensor:
+    """``flush_tiny(exp(-exponent))`` for ``exponent >= 0`` (or ``+inf``), same values.
+
+    Exponents are first clamped just past ``-log(eps^2)``, where the result is flushed to 0
+    anyway: the vectorised ``exp`` takes a slow path for results near underflow (a Gaussian
+    affinity's far tail), 13-17 ms against 1.3 ms for 32 x 200 x 200 float32 here.
+    """
+    cutoff = 1.0 - 2.0 * math.log(torch.finfo(exponent.dtype).eps)
+    return flush_tiny(torch.exp(-exponent.clamp_max(cutoff)))
+
+
 def pair_mask(mask_x: Tensor, mask_y: Tensor) -> Tensor:
     """Outer product of two bool masks: ``[B, n] x [B, m] -> [B, n, m]``."""
     return mask_x.unsqueeze(-1) & mask_y.unsqueeze(-2)
+
+
+def pair_mask_if_padded(mask_x: Tensor, mask_y: Tensor) -> Tensor | None:
+    """:func:`pair_mask`, or ``None`` when every pair is valid (no padding): callers then
+    skip their mask passes, each a full pass over ``[B, n, m]`` (about 1 ms at
+    32 x 200 x 200; a dozen of them were a fifth of the layers' forward)."""
+    if bool(mask_x.all()) and bool(mask_y.all()):
+        return None
+    return pair_mask(mask_x, mask_y)
 
 
 def masked_count(mask: Tensor, dtype: torch.dtype) -> Tensor:

@@ -10,9 +10,11 @@ from __future__ import annotations
 
 import warnings
 
+import numpy as np
 import torch
 from torch import Tensor
 
+from unispec_torch._threads import single_blas_thread
 from unispec_torch.errors import TensorError
 from unispec_torch.functional._validation import (
     as_batch_scalar,
@@ -20,9 +22,11 @@ from unispec_torch.functional._validation import (
     check_mask,
     check_same_device,
     check_shape,
+    exp_neg_flushed,
     flush_tiny,
     masked_lower_median,
     pair_mask,
+    pair_mask_if_padded,
     power_of_two_scale,
     squares_are_safe,
     zero_padding,
@@ -52,7 +56,9 @@ def normalized_sq_distances(
     x = (x - centre) * mx
     y = (y - centre) * my
     d2 = (x * x).sum(-1).unsqueeze(-1) + (y * y).sum(-1).unsqueeze(-2) - 2.0 * x @ y.mT
-    return d2.clamp_min(0.0) * pair_mask(mask_x, mask_y), s
+    d2 = d2.clamp_min(0.0)
+    valid = pair_mask_if_padded(mask_x, mask_y)
+    return (d2 if valid is None else d2 * valid), s
 
 
 def pairwise_sq_distances(x: Tensor, y: Tensor, mask_x: Tensor, mask_y: Tensor) -> Tensor:
@@ -109,9 +115,9 @@ def median_nn_bandwidth(
     # in units of s (a power of two): 1e160-sized signatures would overflow the squares
     d2, s = normalized_sq_distances(x, y, mask_x, mask_y)
     x, y = x / s.view(-1, 1, 1), y / s.view(-1, 1, 1)
-    big = torch.finfo(d2.dtype).max
-    valid = pair_mask(mask_x, mask_y)
-    d2 = d2.masked_fill(~valid, big)
+    valid = pair_mask_if_padded(mask_x, mask_y)
+    if valid is not None:
+        d2 = d2.masked_fill(~valid, torch.finfo(d2.dtype).max)
     nn = torch.cat([d2.amin(-1), d2.amin(-2)], -1)
     nn_mask = torch.cat([mask_x, mask_y], -1)
     # sqrt after the median (same order); the clamp keeps the sqrt gradient finite at 0
@@ -169,12 +175,16 @@ def gaussian_affinity(
     # d2 / sigma^2 as (d2 / s^2) (s / sigma)^2: no inf / inf at any input scale; a 0
     # distance stays 0 even when (s / sigma)^2 overflows
     d2, s = normalized_sq_distances(x, y, mask_x, mask_y)
-    ratio2 = ((s / sigma) ** 2).view(B, 1, 1)
-    rescaled = 0.5 * torch.where(d2 > 0, d2 * ratio2, 0.0)
-    plain = d2 * (s * s).view(B, 1, 1) / (2.0 * sigma.view(B, 1, 1) ** 2)
-    safe = (squares_are_safe(s) & squares_are_safe(sigma)).view(B, 1, 1)
-    affinity = torch.exp(-torch.where(safe, plain, rescaled)) * pair_mask(mask_x, mask_y)
-    affinity = flush_tiny(affinity)
+    exponent = d2 * (s * s).view(B, 1, 1) / (2.0 * sigma.view(B, 1, 1) ** 2)
+    safe = squares_are_safe(s) & squares_are_safe(sigma)
+    if not bool(safe.all()):
+        ratio2 = ((s / sigma) ** 2).view(B, 1, 1)
+        rescaled = 0.5 * torch.where(d2 > 0, d2 * ratio2, 0.0)
+        exponent = torch.where(safe.view(B, 1, 1), exponent, rescaled)
+    affinity = exp_neg_flushed(exponent)
+    valid = pair_mask_if_padded(mask_x, mask_y)
+    if valid is not None:
+        affinity = affinity * valid
     if warn_empty:
         _warn_empty_rows(affinity, mask_x, mask_y, "gaussian_affinity")
     return affinity
@@ -224,10 +234,12 @@ def spatial_affinity(
     B, n, _ = distances.shape
     check_shape(distances, "distances", (B, n, n))
     mask = check_mask(mask, "mask", B, n, distances.device)
-    valid = pair_mask(mask, mask)
+    valid = pair_mask_if_padded(mask, mask)
     check_float(distances, "distances", mask=valid, allow_inf=True)
-    d = distances.masked_fill(~valid, 0.0)  # valid entries are finite or +inf
-    finite_d = d.masked_fill(torch.isinf(d), 0.0)
+    d = distances if valid is None else distances.masked_fill(~valid, 0.0)
+    # valid entries are finite or +inf; a finite sum means there is no inf to take out
+    has_inf = d.numel() and not bool(torch.isfinite(d.detach().sum()))
+    finite_d = d.masked_fill(torch.isinf(d), 0.0) if has_inf else d
     if finite_d.numel():
         low, high = finite_d.detach().aminmax()
         if bool(low < -1e-5 * max(float(torch.maximum(high, -low)), 1.0)):  # _negative_slack
@@ -237,15 +249,16 @@ def spatial_affinity(
     if bool((d_max <= 0).any()):
         raise TensorError("distances: a shape has d_max = 0 (all valid samples coincide)")
     eye = torch.eye(n, dtype=torch.bool, device=distances.device)
-    keep = valid & ~eye
+    drop = eye if valid is None else ~valid | eye
     sigma = (w * d_max).view(B, 1, 1)
-    plain = (d * d) / (2.0 * sigma * sigma)
-    # (d / d_max)^2 / w^2 where d^2 / (w d_max)^2 would overflow (1e200 distances)
-    r = d / d_max.view(B, 1, 1)
-    rescaled = (r * r) / (2.0 * (w * w).view(B, 1, 1))
-    safe = (squares_are_safe(d_max) & squares_are_safe(sigma.view(B))).view(B, 1, 1)
-    exponent = torch.where(safe, plain, rescaled)
-    return flush_tiny(torch.exp(-exponent)).masked_fill(~keep, 0.0)
+    exponent = (d * d) / (2.0 * sigma * sigma)
+    safe = squares_are_safe(d_max) & squares_are_safe(sigma.view(B))
+    if not bool(safe.all()):
+        # (d / d_max)^2 / w^2 where d^2 / (w d_max)^2 would overflow (1e200 distances)
+        r = d / d_max.view(B, 1, 1)
+        rescaled = (r * r) / (2.0 * (w * w).view(B, 1, 1))
+        exponent = torch.where(safe.view(B, 1, 1), exponent, rescaled)
+    return exp_neg_flushed(exponent).masked_fill(drop, 0.0)
 
 
 #: On the CPU, float32 polar factors come from a float64 eigensolve of the Gram matrix when
@@ -276,6 +289,23 @@ def _singular_triplets_by_gram(x: Tensor, rtol: float):
     return (right, s, left, keep) if wide else (left, s, right, keep)
 
 
+def _polar_factor_by_gram(x: Tensor, rtol: float) -> Tensor:
+    """``U_r V_r^T`` of ``x [B, n, m]`` (float32, CPU) without the singular triplets: the
+    forward-only form of :func:`_singular_triplets_by_gram`, ``Y (V S^-1 V^T)`` for ``Y``
+    the taller of ``x``, ``x^T``, in NumPy float64 (OpenBLAS; its float64 products took 13
+    against torch's 21 ms for 32 of 200 x 200 here, docs/results.md, "Layers")."""
+    wide = x.shape[-2] < x.shape[-1]
+    y = (x.mT if wide else x).detach().numpy().astype(np.float64)  # [B, rows >= cols]
+    with single_blas_thread():
+        evals, right = np.linalg.eigh(np.matmul(y.transpose(0, 2, 1), y))
+        s = np.sqrt(np.clip(evals, 0.0, None))
+        keep = s > rtol * s.max(-1, keepdims=True)
+        s_inv = np.where(keep, 1.0 / np.where(keep, s, 1.0), 0.0)
+        factor = np.matmul(y, np.matmul(right * s_inv[:, None, :], right.transpose(0, 2, 1)))
+    factor = torch.from_numpy(factor.astype(np.float32))
+    return factor.mT.contiguous() if wide else factor
+
+
 class _PolarFactor(torch.autograd.Function):
     """``U_r V_r^T`` of ``X = U S V^T`` over the singular values above ``rtol * s_max``.
 
@@ -292,7 +322,10 @@ class _PolarFactor(torch.autograd.Function):
     @staticmethod
     def forward(ctx, x: Tensor, rtol: float):
         gram = x.dtype == torch.float32 and x.device.type == "cpu" and rtol >= GRAM_MIN_RTOL
-        if gram and min(x.shape[-2:]) > 0:  # float64 eigh not yet timed on GPUs
+        gram = gram and min(x.shape[-2:]) > 0  # float64 eigh not yet timed on GPUs
+        if gram and not ctx.needs_input_grad[0]:
+            return _polar_factor_by_gram(x, rtol)
+        if gram:
             u, s, v, keep = _singular_triplets_by_gram(x, rtol)
         else:
             u, s, vh = torch.linalg.svd(x, full_matrices=False)
@@ -391,15 +424,21 @@ def slh_orthogonalize(
     B, n, m = affinity.shape
     mask_x = check_mask(mask_x, "mask_x", B, n, affinity.device)
     mask_y = check_mask(mask_y, "mask_y", B, m, affinity.device)
-    valid = pair_mask(mask_x, mask_y)
+    valid = pair_mask_if_padded(mask_x, mask_y)
     check_float(affinity, "affinity", mask=valid)
-    x = affinity.masked_fill(~valid, 0.0)
+    x = affinity if valid is None else affinity.masked_fill(~valid, 0.0)
     # an all-zero matrix has no polar factor: keep those items at 0 instead of 0/0
-    nonzero = x.abs().amax((1, 2)) > 0
-    x = torch.where(nonzero.view(B, 1, 1), x, torch.eye(n, m, dtype=x.dtype, device=x.device))
-    x = flush_tiny(x, x.detach().abs().amax((1, 2), keepdim=True))
+    peak = x.detach().abs().amax((1, 2))
+    nonzero = peak > 0
+    if not bool(nonzero.all()):
+        eye = torch.eye(n, m, dtype=x.dtype, device=x.device)
+        x = torch.where(nonzero.view(B, 1, 1), x, eye)
+        peak = torch.where(nonzero, peak, 1.0)
+        valid = nonzero.view(B, 1, 1) if valid is None else valid & nonzero.view(B, 1, 1)
+    x = flush_tiny(x, peak.view(B, 1, 1))
     r = polar_factor(x, rtol=rtol)
-    r = r * (valid & nonzero.view(B, 1, 1))
+    if valid is not None:
+        r = r * valid
     return r.clamp_min(0.0) if clip else r
 
 

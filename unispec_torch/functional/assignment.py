@@ -20,6 +20,7 @@ from unispec_torch.functional._validation import (
     check_mask,
     check_number,
     pair_mask,
+    pair_mask_if_padded,
 )
 from unispec_torch.functional.affinity import _check_pair, normalized_sq_distances
 
@@ -52,8 +53,7 @@ def embedding_cost(
     # on U / s (s a power of two): huge embeddings do not overflow the squares
     d2, s = normalized_sq_distances(U_s, U_t, mask_s, mask_t)
     eps = torch.finfo(d2.dtype).eps
-    valid = pair_mask(mask_s, mask_t)
-    scale = (d2.detach() * valid).amax((1, 2), keepdim=True)
+    scale = d2.detach().amax((1, 2), keepdim=True)  # padded entries of d2 are 0
     noise = 16.0 * eps * scale + torch.finfo(d2.dtype).tiny
     positive = d2 > noise
     distance = torch.where(positive, d2, noise).sqrt() * s.view(-1, 1, 1)
@@ -124,7 +124,10 @@ def _sinkhorn_potentials(
     tiny = torch.finfo(C.dtype).tiny
     a_col, b_row = a.unsqueeze(-1), b.unsqueeze(-2)
     done = 1
-    K = torch.add(f.unsqueeze(-1), g.unsqueeze(-2)).sub_(Cm).exp_()
+    # below -cutoff an entry is flushed by the threshold anyway; the clamp keeps exp off its
+    # slow path near underflow (see exp_neg_flushed)
+    cutoff = 1.0 - 2.0 * math.log(torch.finfo(C.dtype).eps)
+    K = torch.add(f.unsqueeze(-1), g.unsqueeze(-2)).sub_(Cm).clamp_min_(-cutoff).exp_()
     # per pair: the log factors absorbed into its kernel since the kernel was last built
     drift = torch.zeros(B, dtype=C.dtype, device=C.device)
     while done < max_iter and bool(running.any()):
@@ -163,7 +166,7 @@ def _sinkhorn_potentials(
         if bool(rebuild.any()):  # overwrites those pairs' products whole
             index = rebuild.nonzero().flatten()
             K[index] = torch.add(f[index].unsqueeze(-1), g[index].unsqueeze(-2)).sub_(
-                Cm[index]).exp_()
+                Cm[index]).clamp_min_(-cutoff).exp_()
         running = running & ~(row_err.masked_fill(~row_valid, 0.0).amax(-1) <= tol)
     if max_iter == 1:  # no scaling block ran: the log-domain start is all there is
         plan = torch.exp(f.unsqueeze(-1) + g.unsqueeze(-2) - Cm)
@@ -412,7 +415,8 @@ def hard_assignment(
     B, n, m = cost.shape
     mask_s = check_mask(mask_s, "mask_s", B, n, cost.device)
     mask_t = check_mask(mask_t, "mask_t", B, m, cost.device)
-    check_float(cost, "cost", mask=pair_mask(mask_s, mask_t))
+    valid = pair_mask_if_padded(mask_s, mask_t)
+    check_float(cost, "cost", mask=valid)
     host = cost.detach().to("cpu", torch.float64).numpy()
     ms = mask_s.cpu().numpy()
     mt = mask_t.cpu().numpy()
@@ -420,8 +424,9 @@ def hard_assignment(
     for b in range(B):
         rows = np.flatnonzero(ms[b])
         cols = np.flatnonzero(mt[b])
+        block = host[b] if valid is None else host[b][np.ix_(rows, cols)]
         try:
-            r, c = linear_sum_assignment(host[b][np.ix_(rows, cols)])
+            r, c = linear_sum_assignment(block)
         except ValueError as exc:  # pragma: no cover - inputs are validated finite
             raise SolverError(f"linear assignment failed on batch item {b}: {exc}") from exc
         index[b, rows[r]] = cols[c]

@@ -312,18 +312,18 @@ def unified_spectral_embedding(
         # -D^-1/2 A D^-1/2, block by block: the 2n x 2n matrix A is never formed
         return flush_tiny((left.unsqueeze(-1) * block) * (-right).unsqueeze(-2))
 
+    # written block by block into one buffer: a cat of row cats copied L twice (16 of the
+    # embedding's 36 ms outside the eigensolver at 32 x 400 x 400)
+    L = R.new_empty(B, n + m, n + m)
     Rn = off_diagonal(R, d_s, d_t)
-    L = torch.cat(
-        [
-            torch.cat([off_diagonal(P, d_s, d_s), Rn], -1),
-            torch.cat([Rn.mT, off_diagonal(Q, d_t, d_t)], -1),
-        ],
-        -2,
-    )
+    L[:, :n, :n] = off_diagonal(P, d_s, d_s)
+    L[:, :n, n:] = Rn
+    L[:, n:, :n] = Rn.mT
+    L[:, n:, n:] = off_diagonal(Q, d_t, d_t)
     # d_inv_sqrt is 0 on padded and isolated nodes, so their rows/columns are already 0;
     # they are parked on the diagonal above the spectrum
     diagonal = torch.where(active, 1.0, _PARKED_EIGENVALUE).to(L.dtype)
-    L.diagonal(dim1=-2, dim2=-1).add_(diagonal)  # in place: L is cat's fresh output
+    L.diagonal(dim1=-2, dim2=-1).add_(diagonal)
     tol = default_trivial_tol(L.dtype) if trivial_tol is None else trivial_tol
     if gap_tol is None:
         gap_tol = 64.0 * torch.finfo(L.dtype).eps
