@@ -16,9 +16,10 @@ ZoomOut ``step=2``: the dense path before the speed work of docs/results.md, "Sp
 ``subset4000`` (ZoomOut on 4000-vertex subsets, the default before the eleventh), ``noscreen``
 (the reversed-region recomputation made in full, without the cheap screen of the fourteenth
 session), ``spectral`` (the dense step without the learned features, the default before the
-sixteenth session) and ``cli``
+sixteenth session), ``cli``
 (what ``match --dense`` runs: ``prepare_workers=2`` and ``prepare_dense``, the dense basis
-solved in the two workers).
+solved in the two workers, and the dense step on every core, ``--dense-threads``) and
+``cli1`` (the same with the dense step on one thread).
 
     python examples/benchmark_pipeline.py --repeats 3
     python examples/benchmark_pipeline.py --cases faust --variants now batched before
@@ -76,6 +77,7 @@ def _run_case(case: str, variant: str) -> dict:
 
     import torch
 
+    from unispec_torch._threads import torch_threads
     from unispec_torch.dense import dense_from_match
     from unispec_torch.matching import ShapeMatcher
 
@@ -91,6 +93,7 @@ def _run_case(case: str, variant: str) -> dict:
         "before": {},
         "dense100": {"dense_eigenpairs": 100},
         "cli": {"prepare_workers": 2, "prepare_dense": dense},
+        "cli1": {"prepare_workers": 2, "prepare_dense": dense},
         "subset4000": {},
         "noscreen": {"dense_reversed_screen_eigenpairs": None},
         "spectral": {"dense_descriptors": None},
@@ -103,7 +106,8 @@ def _run_case(case: str, variant: str) -> dict:
         result = ShapeMatcher(**overrides).match(*paths)
         if dense:
             clock = time.perf_counter()
-            dense_from_match(result, **dense_options)
+            with torch_threads(os.cpu_count() if variant == "cli" else 1):  # as the CLI
+                dense_from_match(result, **dense_options)
             row["dense"] = time.perf_counter() - clock
         row["total"] = time.perf_counter() - start
     for stage in STAGES:
@@ -119,8 +123,8 @@ def _parse() -> argparse.Namespace:
         "--variants",
         nargs="+",
         default=["now"],
-        choices=["now", "batched", "parallel", "fast", "before", "dense100", "cli", "subset4000",
-                 "noscreen", "spectral"],
+        choices=["now", "batched", "parallel", "fast", "before", "dense100", "cli", "cli1",
+                 "subset4000", "noscreen", "spectral"],
     )
     parser.add_argument("--repeats", type=int, default=3, help="runs per case and variant")
     parser.add_argument("--threads", type=int, default=1, help="torch and BLAS threads")

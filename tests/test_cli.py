@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import re
 import subprocess
 import sys
@@ -165,3 +166,39 @@ def test_spectral_dense_reaches_the_matcher_and_the_benchmark(pair_files, monkey
         main(["benchmark", str(collection), "--output", str(folder / "spy.csv"), *flag])
     expected = None if flag else "learned"
     assert configs == [expected, expected]
+
+
+@pytest.mark.parametrize(
+    "flag, expected", [([], os.cpu_count() or 1), (["--dense-threads", "1"], 1)]
+)
+def test_dense_step_runs_on_the_dense_threads(pair_files, monkeypatch, flag, expected):
+    # one pair: the dense step's matrix products take every core unless told otherwise, and
+    # the matcher's own stages keep --threads
+    import torch
+
+    import unispec_torch.dense as dense
+
+    source, target, _, folder = pair_files
+    seen = []
+
+    class Stop(Exception):
+        pass
+
+    def spy(result, **kwargs):
+        seen.append(torch.get_num_threads())
+        raise Stop
+
+    monkeypatch.setattr(dense, "dense_match", spy)
+    before = torch.get_num_threads()
+    with pytest.raises(Stop):
+        main(["match", source, target, "--num-samples", "60", "-o", str(folder / "t.npz"),
+              "--dense", *flag])
+    assert seen == [expected]
+    assert torch.get_num_threads() == before
+
+
+def test_bad_dense_threads_exit_2(pair_files, capsys):
+    source, target, _, folder = pair_files
+    code = main(["match", source, target, "-o", str(folder / "b.npz"), "--dense-threads", "0"])
+    assert code == 2
+    assert "--dense-threads must be >= 1" in capsys.readouterr().err

@@ -88,6 +88,13 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="the dense map on the spectral coordinates only (dense_descriptors=None)",
     )
+    m.add_argument(
+        "--dense-threads",
+        type=int,
+        default=None,
+        help="torch threads of the dense step (default: every core; its nearest-neighbour "
+        "searches are large matrix products, about 2x faster on two threads)",
+    )
     d = sub.add_parser("demo", help="match the embedded synthetic pair and draw it")
     d.add_argument("--output", "-o", default="unispec_demo", help="output folder")
     d.add_argument("--num-samples", type=int, default=120)
@@ -211,6 +218,7 @@ def _plot(result, path: str, summary: dict | None, title: str) -> list[str]:
 
 def _run_match(args) -> int:
     from unispec_torch._checks import check_device
+    from unispec_torch._threads import torch_threads
     from unispec_torch.matching import ShapeMatcher
     from unispec_torch.mesh import load_mesh
     from unispec_torch.pairs import evaluate_match, ground_truth_on_meshes
@@ -222,6 +230,8 @@ def _run_match(args) -> int:
         raise _ArgumentError(f"--num-samples must be >= 3, got {args.num_samples}")
     if args.threads < 1:
         raise _ArgumentError(f"--threads must be >= 1, got {args.threads}")
+    if args.dense_threads is not None and args.dense_threads < 1:
+        raise _ArgumentError(f"--dense-threads must be >= 1, got {args.dense_threads}")
     check_device(args.device)
     out = Path(args.output)
     if out.suffix != ".npz":
@@ -263,7 +273,8 @@ def _run_match(args) -> int:
     result = matcher.match(source, target)
     dense = dense_line = None
     if args.dense:
-        outcome = dense_match(result, warn=True)
+        with torch_threads(args.dense_threads or os.cpu_count() or 1):
+            outcome = dense_match(result, warn=True)
         dense = outcome.point_map
         if math.isfinite(outcome.stray):  # no sample distances: no line
             dense_line = (f"dense map: {outcome.stray:.2f} target sample spacings from the "
