@@ -106,7 +106,8 @@ def _run_case(case: str, variant: str) -> dict:
         result = ShapeMatcher(**overrides).match(*paths)
         if dense:
             clock = time.perf_counter()
-            with torch_threads(os.cpu_count() if variant == "cli" else 1):  # as the CLI
+            threads = len(os.sched_getaffinity(0)) if variant == "cli" else 1  # as the CLI
+            with torch_threads(threads):
                 dense_from_match(result, **dense_options)
             row["dense"] = time.perf_counter() - clock
         row["total"] = time.perf_counter() - start

@@ -169,7 +169,7 @@ def test_spectral_dense_reaches_the_matcher_and_the_benchmark(pair_files, monkey
 
 
 @pytest.mark.parametrize(
-    "flag, expected", [([], os.cpu_count() or 1), (["--dense-threads", "1"], 1)]
+    "flag, expected", [([], len(os.sched_getaffinity(0))), (["--dense-threads", "1"], 1)]
 )
 def test_dense_step_runs_on_the_dense_threads(pair_files, monkeypatch, flag, expected):
     # one pair: the dense step's matrix products take every core unless told otherwise, and
@@ -199,6 +199,8 @@ def test_dense_step_runs_on_the_dense_threads(pair_files, monkeypatch, flag, exp
 
 def test_bad_dense_threads_exit_2(pair_files, capsys):
     source, target, _, folder = pair_files
-    code = main(["match", source, target, "-o", str(folder / "b.npz"), "--dense-threads", "0"])
-    assert code == 2
+    out = str(folder / "b.npz")
+    assert main(["match", source, target, "-o", out, "--dense", "--dense-threads", "0"]) == 2
     assert "--dense-threads must be >= 1" in capsys.readouterr().err
+    assert main(["match", source, target, "-o", out, "--dense-threads", "2"]) == 2
+    assert "--dense-threads needs --dense" in capsys.readouterr().err

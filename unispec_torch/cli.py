@@ -232,6 +232,8 @@ def _run_match(args) -> int:
         raise _ArgumentError(f"--threads must be >= 1, got {args.threads}")
     if args.dense_threads is not None and args.dense_threads < 1:
         raise _ArgumentError(f"--dense-threads must be >= 1, got {args.dense_threads}")
+    if args.dense_threads is not None and not args.dense:
+        raise _ArgumentError("--dense-threads needs --dense")
     check_device(args.device)
     out = Path(args.output)
     if out.suffix != ".npz":
@@ -255,7 +257,7 @@ def _run_match(args) -> int:
         num_threads=args.threads,
         # one pair, nothing else running: the two meshes are prepared on two cores at once
         # (michael1 -> michael2: 36 -> 29 s, docs/results.md, "Speed")
-        prepare_workers=2 if (os.cpu_count() or 1) >= 2 else 1,
+        prepare_workers=2 if _usable_cores() >= 2 else 1,
         prepare_dense=bool(args.dense),  # the dense basis on those two cores too
         **({"weights": args.weights} if args.weights is not None else {}),
         **({"dense_descriptors": None} if args.spectral_dense else {}),
@@ -273,7 +275,7 @@ def _run_match(args) -> int:
     result = matcher.match(source, target)
     dense = dense_line = None
     if args.dense:
-        with torch_threads(args.dense_threads or os.cpu_count() or 1):
+        with torch_threads(args.dense_threads or _usable_cores()):
             outcome = dense_match(result, warn=True)
         dense = outcome.point_map
         if math.isfinite(outcome.stray):  # no sample distances: no line
@@ -302,6 +304,13 @@ def _run_match(args) -> int:
             print(f"wrote {path}")
     print(f"wrote {out}")
     return 0
+
+
+def _usable_cores() -> int:
+    """Cores this process may run on (its CPU affinity where the OS reports one)."""
+    if hasattr(os, "sched_getaffinity"):
+        return max(1, len(os.sched_getaffinity(0)))
+    return os.cpu_count() or 1
 
 
 def _run_demo(args) -> int:

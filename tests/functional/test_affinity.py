@@ -255,3 +255,18 @@ def test_polar_factor_forward_only_route_matches_the_differentiable_one(shape):
     assert forward_only.dtype == torch.float32 and forward_only.shape == x.shape
     torch.testing.assert_close(forward_only, with_grad.detach(), atol=1e-6, rtol=0)
     assert abs(float(torch.linalg.matrix_norm(forward_only, "fro") ** 2) - 5) < 1e-4
+
+
+def test_polar_factor_forward_only_route_keeps_any_leading_shape():
+    # the NumPy route takes [..., n, m] like the differentiable one: no batch, or two axes
+    rng = np.random.default_rng(13)
+    for shape in [(6, 4), (4, 6), (2, 3, 6, 4), (2, 3, 4, 6)]:
+        x = torch.tensor(rng.standard_normal(shape)).float()
+        ours = polar_factor(x)
+        reference = polar_factor(x.clone().requires_grad_(True)).detach()
+        assert ours.shape == x.shape
+        torch.testing.assert_close(ours, reference, atol=1e-6, rtol=0)
+    # a non-finite input fails as it did in torch's route, not with a NumPy error
+    bad = torch.full((1, 4, 4), float("nan"))
+    with pytest.raises(RuntimeError):
+        polar_factor(bad)

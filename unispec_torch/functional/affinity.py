@@ -290,18 +290,18 @@ def _singular_triplets_by_gram(x: Tensor, rtol: float):
 
 
 def _polar_factor_by_gram(x: Tensor, rtol: float) -> Tensor:
-    """``U_r V_r^T`` of ``x [B, n, m]`` (float32, CPU) without the singular triplets: the
+    """``U_r V_r^T`` of ``x [..., n, m]`` (float32, CPU) without the singular triplets: the
     forward-only form of :func:`_singular_triplets_by_gram`, ``Y (V S^-1 V^T)`` for ``Y``
     the taller of ``x``, ``x^T``, in NumPy float64 (OpenBLAS; its float64 products took 13
     against torch's 21 ms for 32 of 200 x 200 here, docs/results.md, "Layers")."""
     wide = x.shape[-2] < x.shape[-1]
-    y = (x.mT if wide else x).detach().numpy().astype(np.float64)  # [B, rows >= cols]
+    y = (x.mT if wide else x).detach().resolve_neg().numpy().astype(np.float64)  # rows >= cols
     with single_blas_thread():
-        evals, right = np.linalg.eigh(np.matmul(y.transpose(0, 2, 1), y))
+        evals, right = np.linalg.eigh(np.matmul(np.swapaxes(y, -1, -2), y))
         s = np.sqrt(np.clip(evals, 0.0, None))
         keep = s > rtol * s.max(-1, keepdims=True)
         s_inv = np.where(keep, 1.0 / np.where(keep, s, 1.0), 0.0)
-        factor = np.matmul(y, np.matmul(right * s_inv[:, None, :], right.transpose(0, 2, 1)))
+        factor = np.matmul(y, np.matmul(right * s_inv[..., None, :], np.swapaxes(right, -1, -2)))
     factor = torch.from_numpy(factor.astype(np.float32))
     return factor.mT.contiguous() if wide else factor
 
@@ -323,7 +323,10 @@ class _PolarFactor(torch.autograd.Function):
     def forward(ctx, x: Tensor, rtol: float):
         gram = x.dtype == torch.float32 and x.device.type == "cpu" and rtol >= GRAM_MIN_RTOL
         gram = gram and min(x.shape[-2:]) > 0  # float64 eigh not yet timed on GPUs
-        if gram and not ctx.needs_input_grad[0]:
+        # NumPy's products run on one BLAS thread: with more torch threads torch's route was
+        # as fast (138 against 132 ms at two); a non-finite input keeps torch's error
+        numpy_route = not ctx.needs_input_grad[0] and torch.get_num_threads() == 1
+        if gram and numpy_route and bool(torch.isfinite(x.detach().sum())):
             return _polar_factor_by_gram(x, rtol)
         if gram:
             u, s, v, keep = _singular_triplets_by_gram(x, rtol)
