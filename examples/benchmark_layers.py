@@ -39,8 +39,10 @@ def _parse() -> argparse.Namespace:
     return parser.parse_args()
 
 
-ARGS = _parse()
-set_thread_variables(ARGS.threads)  # before numpy / torch load their BLAS
+# parsed only when run: compare_layers_versions.py imports make_batch from here
+ARGS = _parse() if __name__ == "__main__" else None
+if ARGS is not None:
+    set_thread_variables(ARGS.threads)  # before numpy / torch load their BLAS
 
 import functools  # noqa: E402
 import statistics  # noqa: E402

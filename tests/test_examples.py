@@ -64,6 +64,25 @@ def test_benchmark_layers_baseline_times_both_paths_with_the_same_matches():
 
 
 @pytest.mark.slow
+def test_compare_layers_versions_loads_an_earlier_commit_beside_this_checkout():
+    # against HEAD the two packages are the same code: the same matches and plans
+    import shutil
+
+    probe = ["git", "-C", str(EXAMPLES.parent), "rev-parse", "HEAD"]
+    if shutil.which("git") is None or subprocess.run(probe, capture_output=True).returncode:
+        pytest.skip("not a git checkout")
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    out = subprocess.run(
+        [sys.executable, str(EXAMPLES / "compare_layers_versions.py"), "--against", "HEAD",
+         "--batches", "2", "--repeats", "1", "--samples", "60"],
+        capture_output=True, text=True, timeout=300, env=env, check=True,
+    ).stdout
+    rows = [line.split("|") for line in out.splitlines() if line.startswith("| 2 ")]
+    assert len(rows) == 1, out
+    assert rows[0][5].strip() == "True" and float(rows[0][6]) == 0.0, out
+
+
+@pytest.mark.slow
 def test_compare_dense_options_scores_each_option_set_and_resumes(tmp_path):
     import numpy as np
 
