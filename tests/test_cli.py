@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 import re
 import subprocess
 import sys
@@ -11,7 +10,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from unispec_torch.cli import main
+from unispec_torch.cli import _usable_cores, main
 from unispec_torch.mesh.synthetic import symmetry_map, synthetic_pair
 
 
@@ -169,7 +168,7 @@ def test_spectral_dense_reaches_the_matcher_and_the_benchmark(pair_files, monkey
 
 
 @pytest.mark.parametrize(
-    "flag, expected", [([], len(os.sched_getaffinity(0))), (["--dense-threads", "1"], 1)]
+    "flag, expected", [([], _usable_cores()), (["--dense-threads", "1"], 1)]
 )
 def test_dense_step_runs_on_the_dense_threads(pair_files, monkeypatch, flag, expected):
     # one pair: the dense step's matrix products take every core unless told otherwise, and
