@@ -47,7 +47,10 @@ def extract_earlier(revision: str, folder: Path) -> None:
         capture_output=True, check=True,
     ).stdout
     with tarfile.open(fileobj=io.BytesIO(archive)) as tar:
-        tar.extractall(folder, filter="data")
+        if hasattr(tarfile, "data_filter"):  # Python >= 3.10.12 / 3.11.4
+            tar.extractall(folder, filter="data")
+        else:  # our own repository's archive
+            tar.extractall(folder)
     (folder / "unispec_torch").rename(folder / OLD_NAME)
     for path in (folder / OLD_NAME).rglob("*.py"):
         path.write_text(path.read_text().replace("unispec_torch", OLD_NAME))
