@@ -18,8 +18,8 @@ ZoomOut ``step=2``: the dense path before the speed work of docs/results.md, "Sp
 session), ``spectral`` (the dense step without the learned features, the default before the
 sixteenth session), ``cli``
 (what ``match --dense`` runs: ``prepare_workers=2`` and ``prepare_dense``, the dense basis
-solved in the two workers, and the dense step on every core, ``--dense-threads``) and
-``cli1`` (the same with the dense step on one thread).
+solved in the two workers, the anchor polish's moves and the dense step on every core,
+``--dense-threads``) and ``cli1`` (the same with both on one thread).
 
     python examples/benchmark_pipeline.py --repeats 3
     python examples/benchmark_pipeline.py --cases faust --variants now batched before
@@ -92,7 +92,8 @@ def _run_case(case: str, variant: str) -> dict:
         "fast": {"geodesics": "batched", "prepare_workers": 2},
         "before": {},
         "dense100": {"dense_eigenpairs": 100},
-        "cli": {"prepare_workers": 2, "prepare_dense": dense},
+        "cli": {"prepare_workers": 2, "prepare_dense": dense,
+                "anchor_threads": len(os.sched_getaffinity(0))},
         "cli1": {"prepare_workers": 2, "prepare_dense": dense},
         "subset4000": {},
         "noscreen": {"dense_reversed_screen_eigenpairs": None},

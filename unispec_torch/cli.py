@@ -259,6 +259,7 @@ def _run_match(args) -> int:
         # (michael1 -> michael2: 36 -> 29 s, docs/results.md, "Speed")
         prepare_workers=2 if _usable_cores() >= 2 else 1,
         prepare_dense=bool(args.dense),  # the dense basis on those two cores too
+        anchor_threads=_usable_cores(),  # the anchor polish's moves scored on every core
         **({"weights": args.weights} if args.weights is not None else {}),
         **({"dense_descriptors": None} if args.spectral_dense else {}),
     )

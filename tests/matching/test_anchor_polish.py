@@ -103,6 +103,24 @@ def test_two_anchors_swapped_together_are_exchanged_back(self_anchors):
     assert out.distortion < wrong.distortion
 
 
+def test_threads_give_the_same_polish(self_anchors):
+    """Two legs swapped: scoring the moves in threads changes nothing, down to the bits."""
+    res, mirror, pairwise, frames = self_anchors
+    wrong = _swapped_pair(res, mirror, pairwise, frames)
+    one = polish_anchors(pairwise, pairwise, frames, frames, wrong, orientation_weight=0.15)
+    two = polish_anchors(
+        pairwise, pairwise, frames, frames, wrong, orientation_weight=0.15, threads=3
+    )
+    assert one is not wrong and np.array_equal(one.target, two.target)
+    assert np.array_equal(one.sample_map, two.sample_map)
+    assert (one.distortion, one.orientation, one.messages) == (
+        two.distortion, two.orientation, two.messages)
+    with pytest.raises(ConfigError, match="threads"):
+        polish_anchors(pairwise, pairwise, frames, frames, wrong, threads=0)
+    with pytest.raises(ConfigError, match="anchor_threads"):
+        MatcherConfig(anchor_threads=0)
+
+
 def test_no_rounds_no_moves(self_anchors):
     res, mirror, pairwise, frames = self_anchors
     i = _lateral(res, mirror, pairwise)[0]

@@ -25,6 +25,7 @@ gains more than ``min_gain``.
 from __future__ import annotations
 
 import dataclasses
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
@@ -154,6 +155,7 @@ def polish_anchors(
     min_gain: float = 0.01,
     max_rounds: int = 8,
     one_to_one: bool = True,
+    threads: int = 1,
 ) -> AnchorResult:
     """Move anchor targets while the induced map's orientation and distortion improve.
 
@@ -169,6 +171,9 @@ def polish_anchors(
         candidates: replacement targets tried per anchor; min_gain: smallest score gain
             that moves an anchor; max_rounds: moves at most.
         one_to_one: bijective induced maps (a linear assignment) or nearest field.
+        threads: Python threads that score a round's moves at once (the linear assignments
+            and the products release the GIL: 0.5 -> 0.3 s per round of 216 moves on two,
+            docs/results.md, "Speed"); the same result for any count.
 
     Returns:
         The same ``anchors`` when no move gains, else a copy with the moved targets, their
@@ -209,6 +214,7 @@ def polish_anchors(
             raise ConfigError(f"{name} must be a finite number >= 0, got {value!r}")
     check_positive_int(candidates, "candidates")
     check_nonnegative_int(max_rounds, "max_rounds")
+    check_positive_int(threads, "threads")
     source = np.asarray(anchors.source, dtype=np.int64)
     target = np.asarray(anchors.target, dtype=np.int64).copy()
     if len(source) != len(target) or np.any((source < 0) | (source >= n)) or np.any(
@@ -225,18 +231,28 @@ def polish_anchors(
     )
     sample_map = maps.induced(target)
     best = maps.score(sample_map, target, distortion_weight)
+
+    def evaluated(candidate):
+        cmap = maps.induced(candidate)
+        return maps.score(cmap, candidate, distortion_weight), candidate, cmap
+
+    pool = ThreadPoolExecutor(threads) if threads > 1 else None
     moved = 0
-    for _ in range(max_rounds):
-        found, bar = None, best[0] + min_gain
-        for candidate in _moves(dist_s, dist_t, source, target, candidates):
-            cmap = maps.induced(candidate)
-            scored = maps.score(cmap, candidate, distortion_weight)
-            if scored[0] > bar:
-                found, bar = (scored, candidate, cmap), scored[0]
-        if found is None:
-            break
-        best, target, sample_map = found
-        moved += 1
+    try:
+        for _ in range(max_rounds):
+            moves = list(_moves(dist_s, dist_t, source, target, candidates))
+            outcomes = pool.map(evaluated, moves) if pool else map(evaluated, moves)
+            found, bar = None, best[0] + min_gain
+            for outcome in outcomes:  # in move order: the first of equal scores wins
+                if outcome[0][0] > bar:
+                    found, bar = outcome, outcome[0][0]
+            if found is None:
+                break
+            best, target, sample_map = found
+            moved += 1
+    finally:
+        if pool:
+            pool.shutdown()
     if moved == 0:
         return anchors
     changed = int(np.sum(target != anchors.target))

@@ -77,6 +77,7 @@ def pair_anchors(
             distortion_weight=cfg.anchor_polish_distortion,
             max_rounds=cfg.anchor_polish_rounds,
             one_to_one=not relaxed,
+            threads=cfg.anchor_threads,
         )
 
     polished = polish(anchors)

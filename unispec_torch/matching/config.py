@@ -147,7 +147,9 @@ class MatcherConfig:
     (torch intra-op threads; None = leave as is), ``prepare_workers`` (2: the two meshes of a
     match are prepared in forked processes at once, :func:`~unispec_torch.matching.prepare.
     prepare_shapes`; 1 = here, one after the other; keep 1 inside worker processes that
-    already fill the cores, e.g. ``benchmark --workers``).
+    already fill the cores, e.g. ``benchmark --workers``), ``anchor_threads`` (Python threads
+    that score the anchor polish's moves at once, the same anchors for any count; 1 for the
+    same reason).
 
     Why each default: ``docs/results.md``, section "Why the defaults: every constant of
     ``MatcherConfig``" (one row per field, with the measurement that chose it or "not swept").
@@ -230,6 +232,7 @@ class MatcherConfig:
     dtype: str = "float64"
     num_threads: int | None = None
     prepare_workers: int = 1
+    anchor_threads: int = 1
 
     def __post_init__(self):
         check_field_types(self)  # first: num_samples="60" must not reach the comparisons
@@ -237,6 +240,7 @@ class MatcherConfig:
         if self.num_threads is not None:
             check_positive_int(self.num_threads, "num_threads")
         check_positive_int(self.prepare_workers, "prepare_workers")
+        check_positive_int(self.anchor_threads, "anchor_threads")
         if self.num_samples < 3:
             raise ConfigError(f"num_samples must be >= 3, got {self.num_samples}")
         if self.num_eigenpairs < 2:
