@@ -246,15 +246,20 @@ def flush_tiny(x: Tensor, scale: Tensor | float = 1.0) -> Tensor:
     return x.masked_fill(tiny & (x != 0), 0.0)
 
 
+def flush_cutoff(dtype: torch.dtype) -> float:
+    """``1 - log(eps^2)`` of ``dtype``: ``exp(-x)`` for any ``x`` above it is below the
+    :func:`flush_tiny` threshold ``eps^2``, so exponents may be clamped there first."""
+    return 1.0 - 2.0 * math.log(torch.finfo(dtype).eps)
+
+
 def exp_neg_flushed(exponent: Tensor) -> Tensor:
     """``flush_tiny(exp(-exponent))`` for ``exponent >= 0`` (or ``+inf``), same values.
 
-    Exponents are first clamped just past ``-log(eps^2)``, where the result is flushed to 0
+    Exponents are first clamped at :func:`flush_cutoff`, where the result is flushed to 0
     anyway: the vectorised ``exp`` takes a slow path for results near underflow (a Gaussian
     affinity's far tail), 13-17 ms against 1.3 ms for 32 x 200 x 200 float32 here.
     """
-    cutoff = 1.0 - 2.0 * math.log(torch.finfo(exponent.dtype).eps)
-    return flush_tiny(torch.exp(-exponent.clamp_max(cutoff)))
+    return flush_tiny(torch.exp(-exponent.clamp_max(flush_cutoff(exponent.dtype))))
 
 
 def pair_mask(mask_x: Tensor, mask_y: Tensor) -> Tensor:

@@ -19,6 +19,7 @@ from unispec_torch.functional._validation import (
     check_int,
     check_mask,
     check_number,
+    flush_cutoff,
     pair_mask,
     pair_mask_if_padded,
 )
@@ -124,10 +125,14 @@ def _sinkhorn_potentials(
     tiny = torch.finfo(C.dtype).tiny
     a_col, b_row = a.unsqueeze(-1), b.unsqueeze(-2)
     done = 1
-    # below -cutoff an entry is flushed by the threshold anyway; the clamp keeps exp off its
-    # slow path near underflow (see exp_neg_flushed)
-    cutoff = 1.0 - 2.0 * math.log(torch.finfo(C.dtype).eps)
-    K = torch.add(f.unsqueeze(-1), g.unsqueeze(-2)).sub_(Cm).clamp_min_(-cutoff).exp_()
+    cutoff = flush_cutoff(C.dtype)
+
+    def kernel(f, g, Cm):
+        # below -cutoff an entry is flushed by the threshold anyway; the clamp keeps exp off
+        # its slow path near underflow (see exp_neg_flushed)
+        return torch.add(f.unsqueeze(-1), g.unsqueeze(-2)).sub_(Cm).clamp_min_(-cutoff).exp_()
+
+    K = kernel(f, g, Cm)
     # per pair: the log factors absorbed into its kernel since the kernel was last built
     drift = torch.zeros(B, dtype=C.dtype, device=C.device)
     while done < max_iter and bool(running.any()):
@@ -165,8 +170,7 @@ def _sinkhorn_potentials(
         drift = torch.where(rebuild, 0.0, drift + moved)
         if bool(rebuild.any()):  # overwrites those pairs' products whole
             index = rebuild.nonzero().flatten()
-            K[index] = torch.add(f[index].unsqueeze(-1), g[index].unsqueeze(-2)).sub_(
-                Cm[index]).clamp_min_(-cutoff).exp_()
+            K[index] = kernel(f[index], g[index], Cm[index])
         running = running & ~(row_err.masked_fill(~row_valid, 0.0).amax(-1) <= tol)
     if max_iter == 1:  # no scaling block ran: the log-domain start is all there is
         plan = torch.exp(f.unsqueeze(-1) + g.unsqueeze(-2) - Cm)
