@@ -77,7 +77,7 @@ def _run_case(case: str, variant: str) -> dict:
 
     import torch
 
-    from unispec_torch._threads import torch_threads
+    from unispec_torch._threads import torch_threads, usable_cores
     from unispec_torch.dense import dense_from_match
     from unispec_torch.matching import ShapeMatcher
 
@@ -92,8 +92,7 @@ def _run_case(case: str, variant: str) -> dict:
         "fast": {"geodesics": "batched", "prepare_workers": 2},
         "before": {},
         "dense100": {"dense_eigenpairs": 100},
-        "cli": {"prepare_workers": 2, "prepare_dense": dense,
-                "anchor_threads": len(os.sched_getaffinity(0))},
+        "cli": {"prepare_workers": 2, "prepare_dense": dense, "anchor_threads": usable_cores()},
         "cli1": {"prepare_workers": 2, "prepare_dense": dense},
         "subset4000": {},
         "noscreen": {"dense_reversed_screen_eigenpairs": None},
@@ -107,8 +106,7 @@ def _run_case(case: str, variant: str) -> dict:
         result = ShapeMatcher(**overrides).match(*paths)
         if dense:
             clock = time.perf_counter()
-            threads = len(os.sched_getaffinity(0)) if variant == "cli" else 1  # as the CLI
-            with torch_threads(threads):
+            with torch_threads(usable_cores() if variant == "cli" else 1):  # as the CLI
                 dense_from_match(result, **dense_options)
             row["dense"] = time.perf_counter() - clock
         row["total"] = time.perf_counter() - start

@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from unispec_torch.cli import _usable_cores, main
+from unispec_torch._threads import usable_cores
+from unispec_torch.cli import main
 from unispec_torch.mesh.synthetic import symmetry_map, synthetic_pair
 
 
@@ -168,7 +169,7 @@ def test_spectral_dense_reaches_the_matcher_and_the_benchmark(pair_files, monkey
 
 
 @pytest.mark.parametrize(
-    "flag, expected", [([], _usable_cores()), (["--dense-threads", "1"], 1)]
+    "flag, expected", [([], usable_cores()), (["--dense-threads", "1"], 1)]
 )
 def test_dense_step_runs_on_the_dense_threads(pair_files, monkeypatch, flag, expected):
     # one pair: the dense step's matrix products take every core unless told otherwise, and
@@ -185,7 +186,7 @@ def test_dense_step_runs_on_the_dense_threads(pair_files, monkeypatch, flag, exp
 
     def spy(result, **kwargs):
         seen.append(torch.get_num_threads())
-        assert result.config.anchor_threads == _usable_cores()  # the polish's moves too
+        assert result.config.anchor_threads == usable_cores()  # the polish's moves too
         raise Stop
 
     monkeypatch.setattr(dense, "dense_match", spy)

@@ -218,7 +218,7 @@ def _plot(result, path: str, summary: dict | None, title: str) -> list[str]:
 
 def _run_match(args) -> int:
     from unispec_torch._checks import check_device
-    from unispec_torch._threads import torch_threads
+    from unispec_torch._threads import torch_threads, usable_cores
     from unispec_torch.matching import ShapeMatcher
     from unispec_torch.mesh import load_mesh
     from unispec_torch.pairs import evaluate_match, ground_truth_on_meshes
@@ -257,9 +257,9 @@ def _run_match(args) -> int:
         num_threads=args.threads,
         # one pair, nothing else running: the two meshes are prepared on two cores at once
         # (michael1 -> michael2: 36 -> 29 s, docs/results.md, "Speed")
-        prepare_workers=2 if _usable_cores() >= 2 else 1,
+        prepare_workers=2 if usable_cores() >= 2 else 1,
         prepare_dense=bool(args.dense),  # the dense basis on those two cores too
-        anchor_threads=_usable_cores(),  # the anchor polish's moves scored on every core
+        anchor_threads=usable_cores(),  # the anchor polish's moves scored on every core
         **({"weights": args.weights} if args.weights is not None else {}),
         **({"dense_descriptors": None} if args.spectral_dense else {}),
     )
@@ -276,7 +276,7 @@ def _run_match(args) -> int:
     result = matcher.match(source, target)
     dense = dense_line = None
     if args.dense:
-        with torch_threads(args.dense_threads or _usable_cores()):
+        with torch_threads(args.dense_threads or usable_cores()):
             outcome = dense_match(result, warn=True)
         dense = outcome.point_map
         if math.isfinite(outcome.stray):  # no sample distances: no line
@@ -305,13 +305,6 @@ def _run_match(args) -> int:
             print(f"wrote {path}")
     print(f"wrote {out}")
     return 0
-
-
-def _usable_cores() -> int:
-    """Cores this process may run on (its CPU affinity where the OS reports one)."""
-    if hasattr(os, "sched_getaffinity"):
-        return max(1, len(os.sched_getaffinity(0)))
-    return os.cpu_count() or 1
 
 
 def _run_demo(args) -> int:
