@@ -169,6 +169,11 @@ def test_polish_puts_the_legs_back_on_a_real_pair(shared_data):
     assert polished.orientation > grown.orientation + 0.03
     assert error(polished) < 0.5 * error(grown), (error(polished), error(grown))
     assert "anchor polish" in polished.messages[-1]
+    # the polish's moves scored in two threads (the CLI's match): the same anchors, bit for bit
+    threaded = pair_anchors(ps, pt, dataclasses.replace(matcher.config, anchor_threads=2))
+    assert np.array_equal(threaded.target, polished.target)
+    assert np.array_equal(threaded.sample_map, polished.sample_map)
+    assert threaded.messages == polished.messages
 
 
 def test_pair_anchors_polishes_the_chosen_family(monkeypatch):
