@@ -140,10 +140,32 @@ def test_falls_back_to_scipy_when_potpourri3d_fails(sphere, monkeypatch, caplog)
 
 
 def test_batched_heat_agrees_with_potpourri3d_on_a_full_resolution_body(shared_data):
-    """The scipy backend uses the intrinsic-Delaunay Laplacian: on michael1 (many obtuse
-    triangles) the cotangent one gave distances 39% off potpourri3d's."""
+    """The scipy backend runs on the intrinsic Delaunay triangulation, as potpourri3d's robust
+    solver: on michael1 (many obtuse triangles) the cotangent Laplacian gave distances 39% off
+    potpourri3d's and the extrinsic gradient 1.2%. What is left (0.9%) is potpourri3d's
+    Poisson shift of 1e-6 I, which screens more the more vertices a mesh has (with that shift
+    the two are 0.3% apart; on a 41K-vertex sphere ours is the nearer to great circles)."""
     mesh = load_mesh(shared_data / "tosca" / "michael1.off")
     sources = np.random.default_rng(0).choice(mesh.num_vertices, 4, replace=False)
     reference = GeodesicSolver(mesh).distances(sources)
     batched = GeodesicSolver(mesh, backend="scipy").distances(sources)
-    assert np.abs(batched - reference).mean() < 0.02 * reference.mean()
+    assert np.abs(batched - reference).mean() < 0.012 * reference.mean()
+
+
+def test_batched_heat_agrees_with_potpourri3d_next_to_a_boundary():
+    """On a mesh with boundary both run on the tufted cover (the boundary edges flipped like
+    the others); without it an obtuse angle opposite a boundary edge made the heat negative."""
+    mesh = trimesh.creation.icosphere(subdivisions=3)
+    rng = np.random.default_rng(0)
+    vertices = np.asarray(mesh.vertices) + 0.04 * rng.standard_normal(mesh.vertices.shape)
+    vertices /= np.linalg.norm(vertices, axis=1, keepdims=True)
+    faces = np.asarray(mesh.faces)
+    cap = faces[vertices[faces].mean(axis=1)[:, 2] > -0.2]
+    used = np.unique(cap)
+    remap = np.full(len(vertices), -1)
+    remap[used] = np.arange(len(used))
+    cap_mesh = load_mesh((vertices[used], remap[cap]))
+    sources = [0, 5, 100]
+    reference = GeodesicSolver(cap_mesh).distances(sources)
+    batched = GeodesicSolver(cap_mesh, backend="scipy").distances(sources)
+    assert np.abs(batched - reference).mean() < 0.002 * reference.mean()

@@ -81,9 +81,7 @@ def prepare_shape(source, config: MatcherConfig) -> PreparedShape:
         operators = compute_operators(mesh, k=min(cfg.num_eigenpairs, mesh.num_vertices - 1))
     with stopwatch(timings, "sampling"):
         batched = cfg.geodesics == "batched"
-        solver = GeodesicSolver(
-            mesh, backend="scipy" if batched else "auto", operators=operators if batched else None
-        )
+        solver = GeodesicSolver(mesh, backend="scipy" if batched else "auto")
         sampler = farthest_point_sampling if cfg.sampling == "fps" else importance_sampling
         kwargs = {"solver": solver}
         if cfg.sampling == "fps":

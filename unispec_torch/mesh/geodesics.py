@@ -12,8 +12,9 @@ icosphere, from the tests and the benchmark notes):
   problem. Backend ``"potpourri3d"`` (C++, intrinsic Delaunay "robust" mode, about 0.7%)
   is run per connected component (its output across components is finite garbage); when it
   fails (e.g. it rejects the input) the ``"scipy"`` backend is used: the same method on the
-  cotangent operators of :mod:`unispec_torch.mesh.operators` with both systems prefactored
-  by SuperLU, batched over sources (about 1-2%). Smooth, slightly over-smoothed near the
+  same intrinsic Delaunay triangulation (:mod:`unispec_torch.mesh.intrinsic`) with both
+  systems prefactored (CHOLMOD, else SuperLU), batched over sources (0.3% from potpourri3d's
+  distances on michael1). Smooth, slightly over-smoothed near the
   source; not exactly symmetric (``pairwise`` symmetrises).
 * ``"dijkstra"``: shortest paths along mesh edges (``scipy.sparse.csgraph``). Exact on
   the edge graph, overestimates surface geodesics by a few percent (zig-zag paths).
@@ -41,8 +42,9 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import dijkstra
 
 from unispec_torch.errors import ConfigError, SamplingError
+from unispec_torch.mesh.intrinsic import intrinsic_delaunay, intrinsic_operators
 from unispec_torch.mesh.io import TriMesh, connected_components
-from unispec_torch.mesh.operators import laplacian
+from unispec_torch.mesh.operators import _floor_mass
 from unispec_torch.mesh.sparse_cholesky import SparseCholesky
 
 __all__ = ["GeodesicSolver", "geodesic_diameter", "edge_graph"]
@@ -67,49 +69,33 @@ def edge_graph(mesh: TriMesh) -> sp.csr_matrix:
 
 
 class _ScipyHeat:
-    """Heat method on the cotangent operators, both systems prefactored (block-diagonal over
-    components, so several components need no special care beyond the ``inf`` mask).
+    """The heat method on the intrinsic Delaunay triangulation, both systems prefactored
+    (block-diagonal over components, so several components need no special care beyond the
+    ``inf`` mask): what potpourri3d's robust solver computes, batched over sources.
 
-    Gradient and integrated divergence are sparse matrices (``G [3F, N]``, ``D = G^T A
-    [N, 3F]``), so a batch of sources is two multi-right-hand-side solves
+    Gradient and integrated divergence are sparse matrices on the intrinsic faces (``G [2F,
+    N]``, ``D = G^T A [N, 2F]``), so a batch of sources is two multi-right-hand-side solves
     (:class:`~unispec_torch.mesh.sparse_cholesky.SparseCholesky`) and two sparse products.
+    With the extrinsic gradient instead (and the same Laplacian) michael1's distances were
+    1.2% off potpourri3d's and 4% of michael's samples matched their mirror images; with the
+    intrinsic one 0.3% (docs/results.md, "Speed").
     """
 
-    def __init__(self, mesh: TriMesh, t_coef: float, operators=None):
-        vertices, faces = mesh.vertices, mesh.faces
-        # the intrinsic-Delaunay Laplacian for both solves: with the plain cotangent weights
-        # (negative on obtuse triangles) the diffused heat is not monotone and distances on
-        # michael1 came out 39% off potpourri3d's; with it, 1% (docs/results.md, "Speed")
-        if operators is not None and getattr(operators, "method", None) == "robust" and len(
-            operators.mass
-        ) == len(vertices):
-            stiffness, mass = operators.stiffness, operators.mass
-        else:
-            stiffness, mass = laplacian(mesh, method="robust")
-        h = float(np.linalg.norm(vertices[faces[:, 0]] - vertices[faces[:, 1]], axis=1).mean())
-        t = t_coef * h * h
-        n, f = len(vertices), len(faces)
-        self.num_vertices = n
-        v = vertices[faces]
-        normal = np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0])
-        twice_area = np.maximum(np.linalg.norm(normal, axis=1), 1e-300)
-        unit_normal = normal / twice_area[:, None]
-        # gradient of the hat function of corner c: n x (opposite edge) / (2A)
-        hat_gradients = np.stack(
-            [
-                np.cross(unit_normal, v[:, (c + 2) % 3] - v[:, (c + 1) % 3]) / twice_area[:, None]
-                for c in range(3)
-            ],
-            axis=1,
-        )  # [F, 3 corners, 3 xyz]
-        rows = (3 * np.arange(f)[:, None, None] + np.arange(3)[None, None, :]).repeat(3, 1)
-        cols = np.broadcast_to(faces[:, :, None], (f, 3, 3))
-        self.gradient = sp.csr_matrix(
-            (hat_gradients.ravel(), (rows.ravel(), cols.ravel())), shape=(3 * f, n)
-        )  # row 3 f + x: the x component of the gradient on face f
-        self.divergence = (self.gradient.T @ sp.diags(np.repeat(0.5 * twice_area, 3))).tocsr()
+    def __init__(self, mesh: TriMesh, t_coef: float):
+        triangulation = intrinsic_delaunay(mesh.vertices, mesh.faces)
+        stiffness, mass, self.gradient, area = intrinsic_operators(
+            triangulation, mesh.num_vertices
+        )
+        mass = _floor_mass(mass)
+        # the mean length of the input's edges, as potpourri3d's solver (its distances were
+        # closest with it: docs/results.md, "Speed")
+        edges = mesh.edges
+        h = float(np.linalg.norm(mesh.vertices[edges[:, 0]] - mesh.vertices[edges[:, 1]],
+                                 axis=1).mean())
+        self.num_vertices = mesh.num_vertices
+        self.divergence = (self.gradient.T @ sp.diags(np.repeat(area, 2))).tocsr()
         mass_matrix = sp.diags(mass)
-        self.heat_solver = SparseCholesky(mass_matrix + t * stiffness)
+        self.heat_solver = SparseCholesky(mass_matrix + t_coef * h * h * stiffness)
         # L is singular (constants): a shift far below lambda_1 ~ 4 pi / area makes it definite
         # without screening the Poisson problem (relative to max(L_ii / m_i) it is not: one
         # sliver triangle makes that 1e7 times larger and the distances shrink)
@@ -124,7 +110,7 @@ class _ScipyHeat:
             rhs = np.zeros((self.num_vertices, len(batch)))
             rhs[batch, columns] = 1.0
             heat = self.heat_solver.solve(rhs)  # [N, B]
-            grad = (self.gradient @ heat).reshape(-1, 3, len(batch))  # [F, 3, B]
+            grad = (self.gradient @ heat).reshape(-1, 2, len(batch))  # [F, 2, B]
             norm = np.sqrt(np.einsum("fxb,fxb->fb", grad, grad))[:, None, :]
             field = -np.divide(grad, norm, out=np.zeros_like(grad), where=norm > 0)
             div = self.divergence @ field.reshape(-1, len(batch))  # [N, B]
@@ -142,8 +128,6 @@ class GeodesicSolver:
         t_coef: heat-method time step factor (``t = t_coef · h²``).
         backend: heat-method backend: ``"auto"`` (potpourri3d, falling back to scipy),
             ``"potpourri3d"`` or ``"scipy"`` (batched: many sources cost little more than one).
-        operators: the mesh's :class:`~unispec_torch.mesh.MeshOperators` (robust Laplacian of
-            every vertex), reused by the ``"scipy"`` backend instead of rebuilding it.
 
     Attributes:
         num_components, component_labels (int64 ``[N]``), backend (the one in use).
@@ -156,7 +140,6 @@ class GeodesicSolver:
         method: str = "heat",
         t_coef: float = 1.0,
         backend: str = "auto",
-        operators=None,
     ):
         if method not in _METHODS:
             raise ConfigError(f"unknown geodesic method {method!r}; use one of {_METHODS}")
@@ -175,7 +158,7 @@ class GeodesicSolver:
             self._graph = edge_graph(mesh)
             self.backend = "scipy"
         elif method == "heat" and backend == "scipy":
-            self._scipy = _ScipyHeat(mesh, self.t_coef, operators)
+            self._scipy = _ScipyHeat(mesh, self.t_coef)
             self.backend = "scipy"
         else:
             try:
