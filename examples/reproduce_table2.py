@@ -21,6 +21,7 @@ one (wall and CPU seconds); the other rows reuse that run's per-mesh preprocessi
 Usage::
 
     python examples/reproduce_table2.py [--pair S.off T.off] [--quick] [--reverse]
+        [--geodesics batched]
 """
 
 from __future__ import annotations
@@ -115,6 +116,8 @@ def main():
     # second torch thread made the correspondence stage 3.0 s instead of 0.06 s
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--quick", action="store_true", help="default and paper presets only")
+    parser.add_argument("--geodesics", choices=["sequential", "batched"], default="sequential",
+                        help="MatcherConfig.geodesics of every row")
     parser.add_argument(
         "--reverse", action="store_true", help="also each shared pair the other way round"
     )
@@ -145,7 +148,8 @@ def main():
             print(header)
             prepared = None
             for vlabel, preset, overrides in variants:
-                matcher = ShapeMatcher(preset, num_samples=args.num_samples, **overrides)
+                matcher = ShapeMatcher(preset, num_samples=args.num_samples,
+                                       geodesics=args.geodesics, **overrides)
                 wall0, cpu0 = time.perf_counter(), time.process_time()
                 if prepared is None:
                     result = matcher.match(source, target)  # end to end, nothing cached
