@@ -19,7 +19,9 @@ session), ``spectral`` (the dense step without the learned features, the default
 sixteenth session), ``cli``
 (what ``match --dense`` runs: ``prepare_workers=2`` and ``prepare_dense``, the dense basis
 solved in the two workers, the anchor polish's moves and the dense step on every core,
-``--dense-threads``) and ``cli1`` (the same with both on one thread).
+``--dense-threads``, and the relaxed anchor search started beside stages 3-4,
+``speculate_relaxed``) and ``cli1`` (the same with the polish and the dense step on one
+thread, and no speculation).
 
     python examples/benchmark_pipeline.py --repeats 3
     python examples/benchmark_pipeline.py --cases faust --variants now batched before
@@ -92,7 +94,8 @@ def _run_case(case: str, variant: str) -> dict:
         "fast": {"geodesics": "batched", "prepare_workers": 2},
         "before": {},
         "dense100": {"dense_eigenpairs": 100},
-        "cli": {"prepare_workers": 2, "prepare_dense": dense, "anchor_threads": usable_cores()},
+        "cli": {"prepare_workers": 2, "prepare_dense": dense, "anchor_threads": usable_cores(),
+                "speculate_relaxed": usable_cores() >= 2},
         "cli1": {"prepare_workers": 2, "prepare_dense": dense},
         "subset4000": {},
         "noscreen": {"dense_reversed_screen_eigenpairs": None},

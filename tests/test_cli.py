@@ -187,6 +187,7 @@ def test_dense_step_runs_on_the_dense_threads(pair_files, monkeypatch, flag, exp
     def spy(result, **kwargs):
         seen.append(torch.get_num_threads())
         assert result.config.anchor_threads == usable_cores()  # the polish's moves too
+        assert result.config.speculate_relaxed == (usable_cores() >= 2)
         raise Stop
 
     monkeypatch.setattr(dense, "dense_match", spy)

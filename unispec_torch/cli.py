@@ -260,6 +260,9 @@ def _run_match(args) -> int:
         prepare_workers=2 if usable_cores() >= 2 else 1,
         prepare_dense=bool(args.dense),  # the dense basis on those two cores too
         anchor_threads=usable_cores(),  # the anchor polish's moves scored on every core
+        # the relaxed anchor search on the second core while stages 3-4 run (michael1 ->
+        # michael2: the stages after the anchors 7.5 -> 5.5 s, the same match)
+        speculate_relaxed=usable_cores() >= 2,
         **({"weights": args.weights} if args.weights is not None else {}),
         **({"dense_descriptors": None} if args.spectral_dense else {}),
     )

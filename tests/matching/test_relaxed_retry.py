@@ -75,6 +75,23 @@ def test_retry_mechanics_on_a_near_isometric_pair():
     assert ShapeMatcher("paper").config.relaxed_anchors_below is None
 
 
+def test_the_relaxed_search_started_in_a_forked_process_gives_the_same_result():
+    """``speculate_relaxed``: the search runs beside stages 3-4 and is taken when the retry
+    is due (forced here), cancelled when it is not; the matches are the same either way."""
+    from unispec_torch.mesh.synthetic import synthetic_pair
+
+    source, target = synthetic_pair(0, resolution=1)
+    options = {"num_samples": 60, "num_eigenpairs": 30}
+    for below in (1.0, None, 0.8):  # always due, never started, not due on this pair
+        serial = ShapeMatcher(relaxed_anchors_below=below, **options).match(source, target)
+        forked = ShapeMatcher(relaxed_anchors_below=below, speculate_relaxed=True,
+                              **options).match(source, target)
+        np.testing.assert_array_equal(forked.matches, serial.matches)
+        np.testing.assert_array_equal(forked.anchor_vertices, serial.anchor_vertices)
+        assert forked.anchors.messages == serial.anchors.messages
+        assert ("relaxed_anchors" in forked.timings) == (below == 1.0)
+
+
 def test_coarse_map_is_the_match_of_the_nearest_matched_sample():
     from unispec_torch.mesh.synthetic import synthetic_pair
 

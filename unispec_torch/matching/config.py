@@ -149,7 +149,10 @@ class MatcherConfig:
     prepare_shapes`; 1 = here, one after the other; keep 1 inside worker processes that
     already fill the cores, e.g. ``benchmark --workers``), ``anchor_threads`` (Python threads
     that score the anchor polish's moves at once, the same anchors for any count; 1 for the
-    same reason).
+    same reason), ``speculate_relaxed`` (start the relaxed anchor search of the retry in a
+    forked process right after stage 2, while stages 3-4 run, and keep it only when the retry
+    is due: the same result, sooner on a machine with an idle core; False for the same
+    reason).
 
     Why each default: ``docs/results.md``, section "Why the defaults: every constant of
     ``MatcherConfig``" (one row per field, with the measurement that chose it or "not swept").
@@ -233,6 +236,7 @@ class MatcherConfig:
     num_threads: int | None = None
     prepare_workers: int = 1
     anchor_threads: int = 1
+    speculate_relaxed: bool = False
 
     def __post_init__(self):
         check_field_types(self)  # first: num_samples="60" must not reach the comparisons

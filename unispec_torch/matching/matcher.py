@@ -13,6 +13,7 @@ in ``MatchResult.timings``):
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import time
 import warnings
@@ -20,6 +21,7 @@ import warnings
 import numpy as np
 import torch
 
+from unispec_torch._forked import ForkedCall
 from unispec_torch._format import pair_label
 from unispec_torch._threads import single_blas_thread, torch_threads
 from unispec_torch.errors import ConfigError, DoubtfulMatchWarning
@@ -97,13 +99,26 @@ class ShapeMatcher:
         cfg = self.config
         with torch_threads(cfg.num_threads):
             pair = self._anchored(source, target)  # stages 1 and 2
-            with stopwatch(pair.timings, "correspondence"):
-                (assignment,) = correspond([pair], cfg)  # stage 3
-            with stopwatch(pair.timings, "refinement"):
-                refined = refine_and_reject(pair, assignment, cfg)  # stage 4
-            result = MatchResult.from_stages(pair, assignment, refined, cfg)
-            result = self._second_opinion(pair, result)
-            return _warn_if_doubtful(self._relaxed_retry(pair, result))
+            with self._relaxed_in_background(pair) as relaxed:
+                with stopwatch(pair.timings, "correspondence"):
+                    (assignment,) = correspond([pair], cfg)  # stage 3
+                with stopwatch(pair.timings, "refinement"):
+                    refined = refine_and_reject(pair, assignment, cfg)  # stage 4
+                result = MatchResult.from_stages(pair, assignment, refined, cfg)
+                result = self._second_opinion(pair, result)
+                return _warn_if_doubtful(self._relaxed_retry(pair, result, relaxed))
+
+    def _relaxed_in_background(self, pair):
+        """With ``speculate_relaxed``: the relaxed anchor search of :meth:`_relaxed_retry`
+        started in a forked process, on the core that stages 3-4 leave idle (it depends on
+        stage 2 alone); a context manager that cancels it unless the retry took it."""
+        cfg = self.config
+        if not (cfg.speculate_relaxed and cfg.relaxed_anchors_below is not None
+                and cfg.use_orientation and str(cfg.device) == "cpu"):
+            return contextlib.nullcontext()
+        return ForkedCall(
+            pair_anchors, pair.source, pair.target, cfg, pair.descriptor, relaxed=True
+        )
 
     def _second_opinion(self, pair, result: MatchResult) -> MatchResult:
         """When the twin test was close (margin below ``second_opinion_margin``), carry the
@@ -136,7 +151,7 @@ class ShapeMatcher:
             winner.quality.doubtful = bool(winner.quality.reasons)
         return winner
 
-    def _relaxed_retry(self, pair, result: MatchResult) -> MatchResult:
+    def _relaxed_retry(self, pair, result: MatchResult, relaxed=None) -> MatchResult:
         """When the final map keeps the orientation poorly (below ``relaxed_anchors_below``),
         search the anchors again for parts of other proportions (:func:`~unispec_torch.
         matching.anchoring.pair_anchors` ``relaxed=True``), run stages 3-4 on them and keep
@@ -145,7 +160,10 @@ class ShapeMatcher:
         of the first), else they would repeat the first map at a cost. The strict
         search rejects every true anchor triple when limbs are twice as long (their
         distances differ by 0.1-0.3 ``d_max``), and a bijective induced map must send body
-        samples onto the longer legs (docs/results.md, "Non-isometric pairs")."""
+        samples onto the longer legs (docs/results.md, "Non-isometric pairs").
+
+        ``relaxed``: the search already started by :meth:`_relaxed_in_background` (its
+        ``relaxed_anchors`` time is then the wait for it), or None to run it here."""
         cfg, quality = self.config, result.quality
         below = cfg.relaxed_anchors_below
         if (
@@ -158,7 +176,12 @@ class ShapeMatcher:
             return result
         timings = dict(result.timings)
         with stopwatch(timings, "relaxed_anchors"), single_blas_thread():
-            anchors = pair_anchors(pair.source, pair.target, cfg, pair.descriptor, relaxed=True)
+            if relaxed is not None:
+                anchors = relaxed.result()
+            else:
+                anchors = pair_anchors(
+                    pair.source, pair.target, cfg, pair.descriptor, relaxed=True
+                )
         head = (
             f"relaxed anchors (orientation {quality.orientation:.3f} < {below}): distortion "
             f"{anchors.distortion:.4f} against {pair.anchors.distortion:.4f}"
