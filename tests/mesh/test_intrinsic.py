@@ -137,3 +137,44 @@ def test_a_full_resolution_body_is_made_delaunay(shared_data):
     reference, reference_mass = robust_laplacian.mesh_laplacian(mesh.vertices, mesh.faces)
     assert abs(stiffness - reference).sum() < 1e-3 * abs(reference).sum()
     assert mass.sum() == pytest.approx(reference_mass.diagonal().sum(), rel=1e-6)
+
+
+def _random_meshes(count: int):
+    """Coarse convex hulls (closed) and planar Delaunay patches (open): many ears, degree-3
+    vertices and obtuse corners, where two flipped faces often share a second edge."""
+    from scipy.spatial import Delaunay
+
+    rng = np.random.default_rng(1)
+    for k in range(count):
+        if k % 2 == 0:
+            points = rng.standard_normal((int(rng.integers(5, 30)), 3)) * rng.uniform(0.1, 2, 3)
+            hull = trimesh.convex.convex_hull(points)
+            yield np.asarray(hull.vertices), np.asarray(hull.faces)
+        else:
+            plane = rng.uniform(0, 1, (int(rng.integers(4, 40)), 2)) * [3, 1]
+            yield np.c_[plane, np.zeros(len(plane))], Delaunay(plane).simplices
+
+
+def test_flips_keep_the_twins_paired_and_give_robust_laplacians_operators():
+    # a closed tetrahedron whose one flip makes its two faces share a second edge
+    vertices = np.array([[-1.69, -0.35, 0.13], [1.13, 0.01, -0.19], [0.33, -1.53, -0.2],
+                         [1.69, 0.57, -0.04]])
+    faces = np.array([[2, 3, 0], [0, 3, 1], [1, 2, 0], [3, 2, 1]])
+    meshes = [(vertices, faces), *_random_meshes(120)]
+    for vertices, faces in meshes:
+        tri = intrinsic_delaunay(vertices, faces)
+        paired = np.flatnonzero(tri.twins >= 0)
+        assert np.all(tri.twins[tri.twins[paired]] == paired)
+        np.testing.assert_allclose(tri.lengths.ravel()[paired],
+                                   tri.lengths.ravel()[tri.twins[paired]], rtol=1e-12)
+        stiffness, mass, _, _ = intrinsic_operators(tri, len(vertices))
+        reference, reference_mass = robust_laplacian.mesh_laplacian(vertices, faces)
+        assert abs(stiffness - reference).sum() < 1e-9 * abs(reference).sum()
+        np.testing.assert_allclose(mass, reference_mass.diagonal(), rtol=1e-9, atol=1e-15)
+
+
+def test_edges_of_inconsistently_wound_faces_are_not_flipped():
+    vertices, faces = _rhombus(0.3)  # its long diagonal wants a flip...
+    faces = np.array([[0, 1, 2], [0, 3, 2]])  # ...but the second face is wound the other way
+    tri = intrinsic_delaunay(vertices, faces)
+    assert tri.num_flips == 0 and tri.sheets == 1 and np.all(tri.twins == -1)

@@ -111,7 +111,10 @@ class ShapeMatcher:
     def _relaxed_in_background(self, pair):
         """With ``speculate_relaxed``: the relaxed anchor search of :meth:`_relaxed_retry`
         started in a forked process, on the core that stages 3-4 leave idle (it depends on
-        stage 2 alone); a context manager that cancels it unless the retry took it."""
+        stage 2 alone); a context manager that cancels it unless the retry took it. The
+        child runs torch on one thread: the same result as here when torch runs on one
+        thread (``num_threads=1``, the CLI's default); :meth:`match_batch` does not
+        speculate. The CPU time of a cancelled search is not counted."""
         cfg = self.config
         if not (cfg.speculate_relaxed and cfg.relaxed_anchors_below is not None
                 and cfg.use_orientation and str(cfg.device) == "cpu"):
@@ -163,7 +166,8 @@ class ShapeMatcher:
         samples onto the longer legs (docs/results.md, "Non-isometric pairs").
 
         ``relaxed``: the search already started by :meth:`_relaxed_in_background` (its
-        ``relaxed_anchors`` time is then the wait for it), or None to run it here."""
+        ``relaxed_anchors`` time is then the wait for it, its CPU time the child's), or None
+        to run it here."""
         cfg, quality = self.config, result.quality
         below = cfg.relaxed_anchors_below
         if (
@@ -182,6 +186,8 @@ class ShapeMatcher:
                 anchors = pair_anchors(
                     pair.source, pair.target, cfg, pair.descriptor, relaxed=True
                 )
+        if relaxed is not None and relaxed.ran_in_child:
+            timings["relaxed_anchors_cpu"] += relaxed.cpu_seconds  # the child's work
         head = (
             f"relaxed anchors (orientation {quality.orientation:.3f} < {below}): distortion "
             f"{anchors.distortion:.4f} against {pair.anchors.distortion:.4f}"

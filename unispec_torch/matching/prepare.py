@@ -27,6 +27,7 @@ import warnings
 import numpy as np
 import torch
 
+from unispec_torch._forked import fork_is_safe
 from unispec_torch.errors import UnispecError
 from unispec_torch.matching._timing import stopwatch
 from unispec_torch.matching.config import MatcherConfig
@@ -181,9 +182,10 @@ def prepare_shapes(sources, config: MatcherConfig, *, workers: int = 1) -> list[
     """
     sources = list(sources)
     serial = workers <= 1 or len(sources) < 2 or str(config.device) != "cpu"
-    # a forked child cannot use its parent's CUDA context; without fork (macOS, Windows) the
-    # children would re-import everything, which costs more than it saves
-    if serial or "fork" not in multiprocessing.get_all_start_methods():
+    # a forked child cannot use its parent's CUDA context; where forking is not safe (macOS,
+    # Windows, a daemonic worker) the children would re-import everything, which costs more
+    # than it saves
+    if serial or not fork_is_safe():
         return [prepare_shape(source, config) for source in sources]
     context = multiprocessing.get_context("fork")
     with context.Pool(min(int(workers), len(sources)), initializer=_one_thread) as pool:

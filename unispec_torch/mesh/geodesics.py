@@ -13,9 +13,9 @@ icosphere, from the tests and the benchmark notes):
   is run per connected component (its output across components is finite garbage); when it
   fails (e.g. it rejects the input) the ``"scipy"`` backend is used: the same method on the
   same intrinsic Delaunay triangulation (:mod:`unispec_torch.mesh.intrinsic`) with both
-  systems prefactored (CHOLMOD, else SuperLU), batched over sources (0.3% from potpourri3d's
-  distances on michael1). Smooth, slightly over-smoothed near the
-  source; not exactly symmetric (``pairwise`` symmetrises).
+  systems prefactored (CHOLMOD, else SuperLU), batched over sources (0.9% from potpourri3d's
+  distances on michael1, 0.3% with potpourri3d's own Poisson shift). Smooth, slightly
+  over-smoothed near the source; not exactly symmetric (``pairwise`` symmetrises).
 * ``"dijkstra"``: shortest paths along mesh edges (``scipy.sparse.csgraph``). Exact on
   the edge graph, overestimates surface geodesics by a few percent (zig-zag paths).
 * ``"exact"``: first-order fast marching (potpourri3d ``MeshFastMarchingDistanceSolver``),
@@ -77,8 +77,9 @@ class _ScipyHeat:
     N]``, ``D = G^T A [N, 2F]``), so a batch of sources is two multi-right-hand-side solves
     (:class:`~unispec_torch.mesh.sparse_cholesky.SparseCholesky`) and two sparse products.
     With the extrinsic gradient instead (and the same Laplacian) michael1's distances were
-    1.2% off potpourri3d's and 4% of michael's samples matched their mirror images; with the
-    intrinsic one 0.3% (docs/results.md, "Speed").
+    1.2% off potpourri3d's; with the intrinsic one 0.9%, and 0.3% with potpourri3d's Poisson
+    shift ``1e-6 I``, not used here: it screens the more, the more vertices a mesh has
+    (docs/results.md, "Speed").
     """
 
     def __init__(self, mesh: TriMesh, t_coef: float):

@@ -13,7 +13,7 @@ order to compute the same distances as potpourri3d's "robust" heat solver.
 Each flip only needs the five edge lengths of the two triangles: lay them out in the plane
 on either side of the shared edge ``ab`` and measure the new diagonal ``cd``. The flips run
 in a Python loop over a stack seeded with the non-Delaunay edges (vectorised test); on
-michael1 (53K vertices) that is 31,794 flips in 0.5 s.
+michael1 (53K vertices and 100 boundary edges, so on its cover) that is 63,579 flips in 1.1 s.
 
 A manifold mesh with boundary is flipped on its *tufted cover* (Sharp & Crane 2020): two copies of
 every face, one per side, the copies glued to each other along the boundary. Boundary edges
@@ -148,14 +148,23 @@ def intrinsic_delaunay(vertices: np.ndarray, faces: np.ndarray, *,
     corners = np.asarray(vertices, dtype=np.float64)[faces]
     lengths = np.linalg.norm(corners[:, [1, 2, 0]] - corners, axis=2)
     twins, boundary, nonmanifold = _halfedge_twins(faces)
+    # both halves of an edge running the same way: the faces are not consistently oriented
+    # there, and the flip's layout would put c and d on the same side; such edges are kept
+    tails = faces.ravel()
+    paired = np.flatnonzero(twins >= 0)
+    misoriented = paired[tails[paired] == tails[twins[paired]]]
+    twins[misoriented] = -1
+    # the edge mean, each edge once (as robust_laplacian's mollification)
+    once = (twins < 0) | (np.arange(len(twins)) < twins)
+    mean_edge = float(lengths.ravel()[once].mean())
     sheets = 1
     # the cover of a non-manifold mesh would need its faces glued in fan order around each
-    # such edge; without that gluing, flips there can collapse triangles: no cover then
-    if boundary.any() and not nonmanifold:
+    # such edge; this module does not glue them: no cover then (nor for misoriented edges)
+    if boundary.any() and not nonmanifold and len(misoriented) == 0:
         faces, lengths, twins = _tufted_cover(faces, lengths, twins, boundary)
         sheets = 2
     slack = lengths[:, [1, 2, 0]] + lengths[:, [2, 0, 1]] - lengths
-    mollification = max(0.0, float((mollify * lengths.mean() - slack).max()))
+    mollification = max(0.0, float((mollify * mean_edge - slack).max()))
     lengths = lengths + mollification
     cot, _ = _triangle_cotangents(lengths)
     cot = cot.ravel()
@@ -193,9 +202,12 @@ def intrinsic_delaunay(vertices: np.ndarray, faces: np.ndarray, *,
         lcd = math.hypot(cx - dx, cy - dy)
         if not 0.0 < lcd < math.inf:  # a degenerate quad: leave the edge
             continue
-        outer = (twin_of[t1], twin_of[h2], twin_of[t2], twin_of[h1])
         # (a, b, c) and (b, a, d) become (a, d, c) and (d, b, c)
         f0, f1, f2, g0, g1, g2 = 3 * f, 3 * f + 1, 3 * f + 2, 3 * g, 3 * g + 1, 3 * g + 2
+        # the four outer halfedges move to these slots; an outer twin that is one of them
+        # (the two faces share a second edge: an ear of the cover, a degree-2 vertex) moves too
+        moved = {t1: f0, h2: f2, t2: g0, h1: g1}
+        outer = tuple(moved.get(twin_of[x], twin_of[x]) for x in (t1, h2, t2, h1))
         corner_of[f0], corner_of[f1], corner_of[f2] = a, d, c
         corner_of[g0], corner_of[g1], corner_of[g2] = d, b, c
         length_of[f0], length_of[f1], length_of[f2] = lad, lcd, lca
