@@ -116,12 +116,9 @@ class ShapeMatcher:
         thread (``num_threads=1``, the CLI's default); :meth:`match_batch` does not
         speculate. The CPU time of a cancelled search is not counted."""
         cfg = self.config
-        if not (cfg.speculate_relaxed and cfg.relaxed_anchors_below is not None
-                and cfg.use_orientation and str(cfg.device) == "cpu"):
+        if not (cfg.speculate_relaxed and _retry_enabled(cfg) and str(cfg.device) == "cpu"):
             return contextlib.nullcontext()
-        return ForkedCall(
-            pair_anchors, pair.source, pair.target, cfg, pair.descriptor, relaxed=True
-        )
+        return ForkedCall(_relaxed_search, pair, cfg)
 
     def _second_opinion(self, pair, result: MatchResult) -> MatchResult:
         """When the twin test was close (margin below ``second_opinion_margin``), carry the
@@ -171,8 +168,7 @@ class ShapeMatcher:
         cfg, quality = self.config, result.quality
         below = cfg.relaxed_anchors_below
         if (
-            below is None
-            or not cfg.use_orientation  # the rule compares orientation agreements
+            not _retry_enabled(cfg)
             or quality is None
             or not quality.orientation < below
             or not np.isfinite(quality.descriptor_agreement)
@@ -180,12 +176,7 @@ class ShapeMatcher:
             return result
         timings = dict(result.timings)
         with stopwatch(timings, "relaxed_anchors"), single_blas_thread():
-            if relaxed is not None:
-                anchors = relaxed.result()
-            else:
-                anchors = pair_anchors(
-                    pair.source, pair.target, cfg, pair.descriptor, relaxed=True
-                )
+            anchors = relaxed.result() if relaxed is not None else _relaxed_search(pair, cfg)
         if relaxed is not None and relaxed.ran_in_child:
             timings["relaxed_anchors_cpu"] += relaxed.cpu_seconds  # the child's work
         head = (
@@ -267,6 +258,18 @@ def prefer_runner_up(ours, theirs, config: MatcherConfig) -> tuple[bool, bool]:
     decisive = abs(b - a) > config.doubt_twin_margin * max(a, b)
     oriented = theirs.orientation - ours.orientation > config.second_opinion_orientation
     return bool(b > a and (decisive or oriented)), bool(decisive)
+
+
+def _retry_enabled(config: MatcherConfig) -> bool:
+    """Whether the relaxed retry can run at all: a threshold, and orientation agreements to
+    compare it with."""
+    return config.relaxed_anchors_below is not None and config.use_orientation
+
+
+def _relaxed_search(pair, config: MatcherConfig) -> AnchorResult:
+    """The retry's anchor search (:func:`~unispec_torch.matching.anchoring.pair_anchors`
+    ``relaxed=True``) on stage 2's pair."""
+    return pair_anchors(pair.source, pair.target, config, pair.descriptor, relaxed=True)
 
 
 def _carry_totals(winner: MatchResult, rival: MatchResult, keys) -> None:
