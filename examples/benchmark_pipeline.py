@@ -80,6 +80,7 @@ def _run_case(case: str, variant: str) -> dict:
     import torch
 
     from unispec_torch._threads import torch_threads, usable_cores
+    from unispec_torch.cli import match_execution
     from unispec_torch.dense import dense_from_match
     from unispec_torch.matching import ShapeMatcher
 
@@ -94,8 +95,7 @@ def _run_case(case: str, variant: str) -> dict:
         "fast": {"geodesics": "batched", "prepare_workers": 2},
         "before": {},
         "dense100": {"dense_eigenpairs": 100},
-        "cli": {"prepare_workers": 2, "prepare_dense": dense, "anchor_threads": usable_cores(),
-                "speculate_relaxed": usable_cores() >= 2},
+        "cli": match_execution(dense),
         "cli1": {"prepare_workers": 2, "prepare_dense": dense},
         "subset4000": {},
         "noscreen": {"dense_reversed_screen_eigenpairs": None},

@@ -216,6 +216,24 @@ def _plot(result, path: str, summary: dict | None, title: str) -> list[str]:
     return written
 
 
+def match_execution(dense: bool) -> dict:
+    """The ``MatcherConfig`` execution options of ``match`` (one pair, nothing else running:
+    every core is the pair's); ``examples/benchmark_pipeline.py`` times the same."""
+    from unispec_torch._threads import usable_cores
+
+    cores = usable_cores()
+    return {
+        # the two meshes prepared on two cores at once (michael1 -> michael2: 36 -> 29 s,
+        # docs/results.md, "Speed"), and the dense basis there too
+        "prepare_workers": 2 if cores >= 2 else 1,
+        "prepare_dense": dense,
+        "anchor_threads": cores,  # the anchor polish's moves scored on every core
+        # the relaxed anchor search on the second core while stages 3-4 run (michael1 ->
+        # michael2: the stages after the anchors 7.5 -> 5.5 s, the same match)
+        "speculate_relaxed": cores >= 2,
+    }
+
+
 def _run_match(args) -> int:
     from unispec_torch._checks import check_device
     from unispec_torch._threads import torch_threads, usable_cores
@@ -255,14 +273,7 @@ def _run_match(args) -> int:
         seed=args.seed,
         device=args.device,
         num_threads=args.threads,
-        # one pair, nothing else running: the two meshes are prepared on two cores at once
-        # (michael1 -> michael2: 36 -> 29 s, docs/results.md, "Speed")
-        prepare_workers=2 if usable_cores() >= 2 else 1,
-        prepare_dense=bool(args.dense),  # the dense basis on those two cores too
-        anchor_threads=usable_cores(),  # the anchor polish's moves scored on every core
-        # the relaxed anchor search on the second core while stages 3-4 run (michael1 ->
-        # michael2: the stages after the anchors 7.5 -> 5.5 s, the same match)
-        speculate_relaxed=usable_cores() >= 2,
+        **match_execution(bool(args.dense)),
         **({"weights": args.weights} if args.weights is not None else {}),
         **({"dense_descriptors": None} if args.spectral_dense else {}),
     )
