@@ -178,3 +178,17 @@ def test_edges_of_inconsistently_wound_faces_are_not_flipped():
     faces = np.array([[0, 1, 2], [0, 3, 2]])  # ...but the second face is wound the other way
     tri = intrinsic_delaunay(vertices, faces)
     assert tri.num_flips == 0 and tri.sheets == 1 and np.all(tri.twins == -1)
+
+
+def test_bad_arrays_are_refused_with_the_mesh_errors():
+    from unispec_torch.errors import EmptyMeshError, FaceIndexError, NonFiniteError
+
+    vertices, faces = _rhombus(0.3)
+    with pytest.raises(NonFiniteError, match="NaN or inf"):
+        intrinsic_delaunay(np.where(np.arange(4)[:, None] == 2, np.nan, vertices), faces)
+    with pytest.raises(FaceIndexError, match="outside"):
+        intrinsic_delaunay(vertices, faces + 2)
+    with pytest.raises(FaceIndexError, match="shape"):
+        intrinsic_delaunay(vertices, faces[:, :2])
+    with pytest.raises(EmptyMeshError):
+        intrinsic_delaunay(vertices, np.zeros((0, 3), dtype=np.int64))

@@ -42,6 +42,8 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
+from unispec_torch.mesh.io import _validate_arrays
+
 __all__ = ["IntrinsicTriangulation", "intrinsic_delaunay", "intrinsic_operators"]
 
 #: Relative margin of the triangle inequalities after mollification (Sharp & Crane 2020).
@@ -143,9 +145,13 @@ def intrinsic_delaunay(vertices: np.ndarray, faces: np.ndarray, *,
     Returns:
         :class:`IntrinsicTriangulation` on the same ``N`` vertices, with ``F`` faces, or
         ``2 F`` on the tufted cover of a mesh with boundary.
+
+    Raises:
+        MeshError (``NonFiniteError``, ``FaceIndexError``, ``EmptyMeshError``): arrays of the
+        wrong shape, NaN or inf coordinates, indices outside the vertices.
     """
-    faces = np.asarray(faces, dtype=np.int64)
-    corners = np.asarray(vertices, dtype=np.float64)[faces]
+    vertices, faces = _validate_arrays(np.asarray(vertices), np.asarray(faces))
+    corners = vertices[faces]
     lengths = np.linalg.norm(corners[:, [1, 2, 0]] - corners, axis=2)
     twins, boundary, nonmanifold = _halfedge_twins(faces)
     # both halves of an edge running the same way: the faces are not consistently oriented
