@@ -116,3 +116,19 @@ def test_coarse_map_is_the_match_of_the_nearest_matched_sample():
 def test_relaxed_constants_are_validated(field, value):
     with pytest.raises(ConfigError, match=field):
         MatcherConfig(**{field: value})
+
+
+@pytest.mark.slow
+def test_the_speculated_search_gives_the_same_map_on_a_real_pair(shared_data):
+    """TOSCA_r cat0 -> cat4 with the retry forced: the search run in a forked child while
+    stages 3-4 run gives the serial run's anchors, matches and messages."""
+    root = shared_data / "tosca_r"
+    serial = ShapeMatcher(relaxed_anchors_below=1.0).match(root / "cat0.off", root / "cat4.off")
+    forked = ShapeMatcher(relaxed_anchors_below=1.0, speculate_relaxed=True).match(
+        serial.source, serial.target
+    )
+    assert serial.anchors.messages[-1].startswith("relaxed anchors")
+    np.testing.assert_array_equal(forked.matches, serial.matches)
+    np.testing.assert_array_equal(forked.anchor_vertices, serial.anchor_vertices)
+    assert forked.anchors.messages == serial.anchors.messages
+    assert forked.timings["relaxed_anchors_cpu"] > 0  # the child's CPU time is counted
